@@ -1,0 +1,83 @@
+"""The bench harness (parts, options, the final key=value line) and the speed part's scene."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+import pytest
+
+from renderer import bench
+from renderer.bench import speed
+from renderer.cli import main
+from renderer.scene import load_scene
+from renderer.scene.ply import load_ply
+from renderer.scene.shapes import face_normals
+
+
+@pytest.fixture
+def tiny_part(monkeypatch):
+    def add_arguments(parser):
+        parser.add_argument("--n", type=int, default=2)
+
+    def run(args):
+        print(f"squares up to {args.n}")
+        return {"n": args.n, "sum_of_squares": float(sum(k * k for k in range(args.n + 1)))}
+
+    part = bench.Part("tiny", "a tiny test part", add_arguments, run)
+    monkeypatch.setitem(bench._REGISTERED, "tiny", part)
+    return part
+
+
+def test_harness_runs_a_part_and_prints_the_final_line(tiny_part, capsys):
+    assert main(["bench", "tiny", "--n", "3"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0] == "squares up to 3"
+    assert lines[-1] == "n=3 sum_of_squares=14"
+
+
+def test_harness_lists_parts(tiny_part, capsys):
+    assert main(["bench"]) == 0
+    out = capsys.readouterr().out
+    assert "speed" in out and "tiny         a tiny test part" in out
+    assert "speed" in bench.part_names()
+
+
+def test_unknown_part_and_bad_figures(tiny_part, capsys):
+    assert main(["bench", "nope"]) == 2
+    assert "unknown part 'nope'" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="not an identifier"):
+        bench.format_figures({"bad key": 1})
+    assert bench.format_figures({"a": 1.0 / 3.0, "b": "x", "c": math.nan}) == "a=0.333333 b=x c=nan"
+
+
+def test_speed_options_parse():
+    parser = argparse.ArgumentParser()
+    speed.add_arguments(parser)
+    args = parser.parse_args(["--seconds", "1", "--scenes", "room", "--no-mitsuba"])
+    assert args.seconds == 1.0 and args.scenes == "room" and args.no_mitsuba
+    with pytest.raises(ValueError, match="unknown scene 'hall'"):
+        speed.run(parser.parse_args(["--scenes", "hall", "--no-mitsuba"]))
+
+
+def test_generated_sphere_is_closed_outward_and_large_enough(tmp_path):
+    positions, faces = speed.tessellated_sphere(5000)
+    assert len(faces) >= 5000
+    normals = face_normals(positions, faces)
+    assert np.all(np.linalg.norm(normals, axis=1) > 0)  # no degenerate triangles
+    centroids = positions[faces].mean(axis=1)
+    assert np.all(np.einsum("ij,ij->i", normals, centroids) > 0)  # counter-clockwise from outside
+    # Closed: every edge is used once in each direction.
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    forward = {tuple(e) for e in edges}
+    assert all((b, a) in forward for a, b in forward)
+
+
+def test_generated_scene_loads_through_the_ply_reader(tmp_path):
+    path = speed.generate_sphere_scene(tmp_path / "gen", 2000)
+    scene = load_scene(path)
+    sphere = scene.shape_names.index("sphere")
+    assert np.sum(scene.mesh.shape == sphere) >= 2000
+    mesh = load_ply(tmp_path / "gen" / "sphere.ply")
+    np.testing.assert_allclose(mesh.normals, mesh.positions / np.linalg.norm(mesh.positions, axis=1, keepdims=True), atol=1e-6)
