@@ -1,0 +1,110 @@
+"""The cost of one sample of each technique: given by the user or measured.
+
+A measured cost is wall-clock seconds per sample on the code path the main run uses:
+the caller passes a function that runs ``count`` samples of one technique exactly as
+the main run would (sampling, the other techniques' densities, weights, accumulation),
+and :func:`measure_costs` times it. Compile time is kept out by a warm-up call, the
+batch grows until one call lasts long enough to time, and the techniques are timed in
+turns so that a drift of the machine's speed affects all of them alike.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+COST_SOURCES = ("given", "measured", "unit")
+
+
+@dataclass(frozen=True)
+class Costs:
+    """Cost of one sample per technique, with its unit and where it came from.
+
+    ``per_sample[i]`` is in ``unit`` (``"seconds"`` for measured costs); ``spread[i]``
+    is the relative spread (max - min) / median of the timed repeats, zero when given.
+    """
+
+    per_sample: np.ndarray
+    unit: str = "cost units"
+    source: str = "given"
+    spread: np.ndarray | None = None
+    warmup_seconds: float = 0.0
+    timing_seconds: float = 0.0
+
+    def __post_init__(self) -> None:
+        values = np.asarray(self.per_sample, dtype=np.float64)
+        if values.ndim != 1 or values.size < 1 or not np.all(np.isfinite(values)) or np.any(values <= 0):
+            raise ValueError(f"per_sample: expected finite positive costs, one per technique, got {self.per_sample}")
+        if self.source not in COST_SOURCES:
+            raise ValueError(f"source: expected one of {COST_SOURCES}, got {self.source!r}")
+        object.__setattr__(self, "per_sample", values)
+        spread = np.zeros_like(values) if self.spread is None else np.asarray(self.spread, dtype=np.float64)
+        object.__setattr__(self, "spread", spread)
+
+    @classmethod
+    def given(cls, per_sample, unit: str = "cost units") -> Costs:
+        """Costs the user knows (seconds, or any unit shared with the budget)."""
+        return cls(per_sample, unit=unit, source="given")
+
+    @classmethod
+    def per_sample_unit(cls, technique_count: int) -> Costs:
+        """Every sample costs one: the budget is a number of samples."""
+        return cls(np.ones(int(technique_count)), unit="samples", source="unit")
+
+    @property
+    def technique_count(self) -> int:
+        """Number of techniques."""
+        return self.per_sample.shape[0]
+
+
+def measure_costs(
+    run_samples: Callable[[int, int], object],
+    technique_count: int,
+    min_seconds: float = 0.02,
+    repeats: int = 5,
+    first_batch: int = 64,
+    max_batch: int = 1 << 24,
+) -> Costs:
+    """Seconds per sample of each technique, timed on ``run_samples(technique, count)``.
+
+    Each technique is first run once on ``first_batch`` samples (warm-up: compilation,
+    caches), then its batch doubles until one call lasts ``min_seconds``; finally all
+    techniques are timed ``repeats`` times in turns and the median per-sample time is
+    kept. ``spread`` records how much the repeats disagreed.
+    """
+    if int(technique_count) != technique_count or technique_count < 1:
+        raise ValueError(f"technique_count: expected a positive integer, got {technique_count}")
+    if not min_seconds > 0 or int(repeats) != repeats or repeats < 1:
+        raise ValueError(f"min_seconds, repeats: expected a positive time and count, got {min_seconds}, {repeats}")
+    started = time.perf_counter()
+    batches = []
+    for technique in range(technique_count):
+        run_samples(technique, first_batch)
+        batch = first_batch
+        while _timed(run_samples, technique, batch) < min_seconds and batch < max_batch:
+            batch *= 2
+        batches.append(batch)
+    warmup = time.perf_counter() - started
+    timings = np.empty((repeats, technique_count))
+    for repeat in range(repeats):
+        for technique in range(technique_count):
+            timings[repeat, technique] = _timed(run_samples, technique, batches[technique]) / batches[technique]
+    median = np.median(timings, axis=0)
+    spread = (timings.max(axis=0) - timings.min(axis=0)) / median
+    return Costs(
+        median,
+        unit="seconds",
+        source="measured",
+        spread=spread,
+        warmup_seconds=warmup,
+        timing_seconds=time.perf_counter() - started - warmup,
+    )
+
+
+def _timed(run_samples, technique: int, count: int) -> float:
+    started = time.perf_counter()
+    run_samples(technique, count)
+    return time.perf_counter() - started

@@ -1,0 +1,202 @@
+"""The variance functional V(N) of a multi-sample combination and its gradient in N.
+
+With ``N_i`` independent paths from technique ``i`` and per-path contribution
+``Y_i(z) = sum_j w_ij(z) L_j(z) / P_ij(z)``, the combination's variance is
+(docs/allocation.md, eq. (A.1))
+
+    V(N) = sum_i (1 / N_i) Var_i[Y_i],
+
+where ``Var_i`` is the variance under technique ``i``. For one integral and the balance
+heuristic this is THEORY.md's corrected formula (eq. (A.2)); the seed's printed eq. (3)
+carries a spurious factor ``n``. The expectations come from a :class:`PathTable`:
+exactly, when the table enumerates a discrete problem, or empirically, when it holds a
+pilot reweighted to each technique (eq. (A.4)). A table with ``groups`` sums the
+variances of independent estimates that share the counts (one per pixel, say).
+
+For scaled-factor weightings (eq. (A.5)) write ``Y_i = N_i^beta Z_i``; then
+``V = sum_i N_i^(2 beta - 1) Var_i[Z_i]`` is defined at ``N_i = 0`` and the gradient is
+closed (eq. (A.6)). Other weightings get a central finite-difference gradient.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from misseries.allocation.table import PathTable
+from misseries.allocation.weightings import CountWeighting, PerTermBalance, ScaledFactorWeighting
+
+
+class UncoveredError(ValueError):
+    """Raised where the counts leave a path with a non-zero contribution that no technique can draw."""
+
+
+class VarianceFunctional:
+    """``V(N)`` and ``dV/dN`` of a combination, from a :class:`PathTable` and a weighting.
+
+    Parameters
+    ----------
+    table : PathTable
+        Exact enumeration or pilot.
+    weighting : CountWeighting, optional
+        The combination's weights as a function of the counts; per-term balance by default.
+    groups : array of int (M,), optional
+        Group of each path; the functional is the sum of the groups' variances.
+
+    Counts with ``V = inf`` are those that leave part of the integrand uncovered (the
+    combination would be biased); :meth:`value` returns ``inf`` there.
+    """
+
+    def __init__(self, table: PathTable, weighting: CountWeighting | None = None, groups=None) -> None:
+        if not isinstance(table, PathTable):
+            raise ValueError(f"table: expected a PathTable, got {type(table).__name__}")
+        self.table = table
+        self.weighting = PerTermBalance() if weighting is None else weighting
+        if not isinstance(self.weighting, CountWeighting):
+            raise ValueError(f"weighting: expected a CountWeighting, got {type(self.weighting).__name__}")
+        if groups is None:
+            self._groups = np.zeros(table.path_count, dtype=np.int64)
+        else:
+            groups = np.asarray(groups)
+            if groups.shape != (table.path_count,) or not np.issubdtype(groups.dtype, np.integer) or np.any(groups < 0):
+                raise ValueError(f"groups: expected {table.path_count} non-negative integers, got shape {groups.shape}")
+            self._groups = groups.astype(np.int64)
+        self._group_count = int(self._groups.max()) + 1
+        self._nonzero = table.contributions != 0
+        if isinstance(self.weighting, ScaledFactorWeighting):
+            self._factor = np.asarray(self.weighting.factor(table), dtype=np.float64)
+            pdf = table.prefix_pdf
+            live = self._nonzero[None] & (pdf > 0)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                self._factor_over_pdf = np.where(live, self._factor / np.where(live, pdf, 1.0), 0.0)
+
+    @property
+    def technique_count(self) -> int:
+        """Number of techniques ``n``."""
+        return self.table.technique_count
+
+    def value(self, counts) -> float:
+        """``V(N)`` (eq. (A.1)); ``inf`` where the counts leave the integrand uncovered."""
+        counts = self._check_counts(counts)
+        try:
+            if isinstance(self.weighting, ScaledFactorWeighting):
+                return self._scaled_factor(counts, with_gradient=False)[0]
+            return self._general_value(counts)
+        except UncoveredError:
+            return float("inf")
+
+    def gradient(self, counts) -> np.ndarray:
+        """``dV/dN`` (eq. (A.6) for scaled-factor weightings, central differences otherwise)."""
+        return self.value_and_gradient(counts)[1]
+
+    def value_and_gradient(self, counts) -> tuple[float, np.ndarray]:
+        """Both at once; the gradient is NaN where the value is ``inf``."""
+        counts = self._check_counts(counts)
+        try:
+            if isinstance(self.weighting, ScaledFactorWeighting):
+                return self._scaled_factor(counts, with_gradient=True)
+            return self._general_value(counts), self._finite_difference_gradient(counts)
+        except UncoveredError:
+            return float("inf"), np.full(counts.shape, np.nan)
+
+    def technique_variances(self, counts) -> np.ndarray:
+        """``Var_i[Y_i]`` per technique (the variance of one path's contribution), ``0`` at ``N_i = 0``."""
+        counts = self._check_counts(counts)
+        weights = np.asarray(self.weighting.weights(counts, self.table), dtype=np.float64)
+        return self._variance_per_technique(self._path_contributions(weights))
+
+    def _check_counts(self, counts) -> np.ndarray:
+        counts = np.asarray(counts, dtype=np.float64)
+        if counts.shape != (self.technique_count,):
+            raise ValueError(f"counts: expected {self.technique_count} values, got shape {counts.shape}")
+        if not np.all(np.isfinite(counts)) or np.any(counts < 0) or not np.any(counts > 0):
+            raise ValueError(f"counts: expected finite non-negative values with at least one positive, got {counts}")
+        return counts
+
+    # -- scaled-factor weightings: closed form, eq. (A.6) ------------------------------
+
+    def _scaled_factor(self, counts: np.ndarray, with_gradient: bool):
+        beta = self.weighting.exponent
+        scale = counts**beta
+        denominator = np.tensordot(scale, self._factor, axes=1)  # (M, J): sum_k N_k^beta g_kj
+        if np.any(self._nonzero & (denominator <= 0)):
+            raise UncoveredError("counts leave a non-zero contribution uncovered")
+        inverse = np.where(self._nonzero, 1.0 / np.where(denominator > 0, denominator, 1.0), 0.0)
+        level_terms = self._factor_over_pdf * (self.table.contributions * inverse)[None]  # (n, M, J)
+        reduced = level_terms.sum(axis=2)  # Z_im
+        power = 2.0 * beta - 1.0
+        with np.errstate(divide="ignore"):
+            multiplier = np.where(counts > 0, counts**power, 0.0)
+        weight = self.table.path_weight
+        variances = self._covariance(weight, reduced, reduced)
+        value = float(np.dot(multiplier, variances))
+        if not with_gradient:
+            return value, None
+        explicit = np.where(counts > 0, power * counts ** (power - 1.0), 1.0 if power == 1.0 else 0.0)
+        gradient = explicit * variances
+        scale_derivative = beta * counts ** (beta - 1.0)
+        for k in range(self.technique_count):
+            share = self._factor[k] * inverse  # g_kj / D_j
+            derivative = -scale_derivative[k] * (level_terms * share[None]).sum(axis=2)  # dZ_i/dN_k
+            gradient[k] += 2.0 * np.dot(multiplier, self._covariance(weight, reduced, derivative))
+        return value, gradient
+
+    # -- any other weighting: weights from the callable, numeric gradient ---------------
+
+    def _general_value(self, counts: np.ndarray) -> float:
+        weights = np.asarray(self.weighting.weights(counts, self.table), dtype=np.float64)
+        expected = (self.technique_count, self.table.path_count, self.table.level_count)
+        if weights.shape != expected or not np.all(np.isfinite(weights)):
+            raise ValueError(f"weighting: expected finite weights of shape {expected}, got {weights.shape}")
+        drawable = (counts[:, None, None] > 0) & (self.table.prefix_pdf > 0)
+        coverage = np.where(drawable, weights, 0.0).sum(axis=0)
+        if np.any(self._nonzero & ~drawable.any(axis=0)):
+            raise UncoveredError("counts leave a non-zero contribution uncovered")
+        if np.any(self._nonzero & (np.abs(coverage - 1.0) > 1e-9)):
+            raise ValueError(f"weighting: {self.weighting.name} weights do not sum to one where the integrand is non-zero")
+        variances = self._variance_per_technique(self._path_contributions(weights))
+        positive = counts > 0
+        return float(np.sum(variances[positive] / counts[positive]))
+
+    def _path_contributions(self, weights: np.ndarray) -> np.ndarray:
+        pdf = self.table.prefix_pdf
+        live = self._nonzero[None] & (pdf > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            terms = np.where(live, weights * self.table.contributions[None] / np.where(live, pdf, 1.0), 0.0)
+        return terms.sum(axis=2)  # Y_im
+
+    def _variance_per_technique(self, contributions: np.ndarray) -> np.ndarray:
+        return self._covariance(self.table.path_weight, contributions, contributions)
+
+    def _finite_difference_gradient(self, counts: np.ndarray) -> np.ndarray:
+        gradient = np.empty_like(counts)
+        base_step = 1e-5 * counts.max()
+        for k in range(counts.shape[0]):
+            step = max(1e-5 * counts[k], base_step)
+            up = counts.copy()
+            up[k] += step
+            down = counts.copy()
+            down[k] = max(counts[k] - step, 0.0)
+            value_down = self._general_value(down) if down.any() else np.inf
+            gradient[k] = (self._general_value(up) - value_down) / (up[k] - down[k])
+        return gradient
+
+    def _covariance(self, weight: np.ndarray, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """Per technique, the sum over groups of ``E[X Y] - E[X] E[Y]`` under the table's weights.
+
+        Computed as the centred sum plus ``mean_x mean_y (sum a - 1)``, which equals the
+        raw moments exactly and keeps the exact case free of cancellation.
+        """
+        groups = self._groups
+        n = weight.shape[0]
+        total = np.empty(n)
+        for i in range(n):
+            mass = np.bincount(groups, weight[i], self._group_count)
+            mean_left = np.bincount(groups, weight[i] * left[i], self._group_count)
+            mean_right = np.bincount(groups, weight[i] * right[i], self._group_count)
+            centred = np.bincount(
+                groups,
+                weight[i] * (left[i] - mean_left[groups]) * (right[i] - mean_right[groups]),
+                self._group_count,
+            )
+            total[i] = np.sum(centred + mean_left * mean_right * (mass - 1.0))
+        return total

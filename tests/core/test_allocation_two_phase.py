@@ -1,0 +1,123 @@
+"""Two-phase estimation: budget accounting, result table, and the pilot's prediction."""
+
+import importlib
+
+import numpy as np
+import pytest
+
+from misseries.allocation import Budget, Costs, PathTable, VarianceFunctional, measure_costs, pilot_counts, two_phase
+from tests.core.allocation_cases import PeakSource
+
+costs_module = importlib.import_module("misseries.allocation.costs")
+two_phase_module = importlib.import_module("misseries.allocation.two_phase")
+
+
+class FakeClock:
+    """A perf_counter stand-in: each call advances by ``tick``; work advances it by its cost."""
+
+    def __init__(self, tick=0.0):
+        self.now = 0.0
+        self.tick = tick
+
+    def __call__(self):
+        self.now += self.tick
+        return self.now
+
+
+def test_budget_in_samples_is_spent_exactly_pilot_included():
+    result = two_phase(PeakSource(), Budget.samples(5000), pilot_size=1000, seed=3)
+    assert result.counts.sum() == 4000
+    assert result.pilot_source == "pilot from the mixture of all techniques"
+    assert result.allocation.kkt_residual < 1e-5
+    assert result.measured_variance > 0 and np.isfinite(result.efficiency)
+    table = result.table()
+    for piece in ("uniform", "peak window", "predicted variance", "measured", "efficiency", "slsqp"):
+        assert piece in table
+    assert str(result) == table
+
+
+def test_pilot_from_one_technique_is_said_in_the_result():
+    result = two_phase(PeakSource(), Budget.samples(3000), pilot_size=500, pilot=1, seed=3)
+    assert result.pilot_source == "pilot from technique 1"
+
+
+def test_budget_in_seconds_leaves_out_what_the_pilot_spent(monkeypatch):
+    clock = FakeClock(tick=0.25)
+    monkeypatch.setattr(two_phase_module.time, "perf_counter", clock)
+    costs = Costs.given([1e-4, 3e-4], unit="seconds")
+    result = two_phase(PeakSource(), Budget.seconds(2.0), pilot_size=400, costs=costs, seed=1)
+    # Four clock reads (start, pilot start and end, remaining budget) happen before the counts are set.
+    spent = float(np.dot(result.counts, costs.per_sample))
+    remaining = 2.0 - 4 * 0.25
+    assert remaining - 3e-4 < spent <= remaining + 1e-12
+
+
+def test_measured_costs_are_seconds_per_sample(monkeypatch):
+    clock = FakeClock()
+    monkeypatch.setattr(costs_module.time, "perf_counter", clock)
+    true_cost = [2e-6, 5e-5, 1e-3]
+
+    def run_samples(technique, count):
+        clock.now += count * true_cost[technique]
+
+    costs = measure_costs(run_samples, 3, min_seconds=0.01, repeats=3)
+    assert costs.source == "measured" and costs.unit == "seconds"
+    assert costs.per_sample == pytest.approx(true_cost, rel=1e-9)
+    assert np.all(costs.spread < 1e-6)
+
+
+def test_budget_and_pilot_input_is_checked():
+    source = PeakSource()
+    with pytest.raises(ValueError, match="unit"):
+        Budget(10.0, "hours")
+    with pytest.raises(ValueError, match="amount"):
+        Budget.samples(0)
+    with pytest.raises(ValueError, match="pilot"):
+        pilot_counts(2, 100, pilot=5)
+    with pytest.raises(ValueError, match="pilot_size"):
+        pilot_counts(3, 2)
+    with pytest.raises(ValueError, match="budget"):
+        two_phase(source, Budget.samples(900), pilot_size=1000)
+    with pytest.raises(ValueError, match="costs"):
+        two_phase(source, Budget(100.0, "cost units"), pilot_size=10)
+    with pytest.raises(ValueError, match="per_sample"):
+        Costs.given([1.0, -1.0])
+
+
+def test_prediction_is_within_15_percent_of_repeated_main_runs():
+    """The mixture pilot's V(N) at the allocated N against the variance of 8000 main runs.
+
+    Pilot size needed: over 300 pilots of 2000 paths (other seeds) the prediction divided by
+    the true variance had standard deviation 0.030 and 99.9 % of them lay within 10 %;
+    1000 paths give 0.048 and 18 %. This test uses 8000 paths (standard deviation 0.015)
+    and 8000 main runs (relative standard deviation of their sample variance
+    sqrt(2 / 7999) = 0.016): 15 % is 6.8 combined standard deviations, a false-failure
+    probability below 1e-10.
+    """
+    source = PeakSource()
+    result = two_phase(source, Budget.samples(9000), pilot_size=8000, seed=12)
+    estimates, _ = source.estimates(result.counts, np.random.default_rng(99), 8000)
+    measured = estimates.var(ddof=1)
+    assert result.predicted_variance == pytest.approx(measured, rel=0.15)
+    # Unbiased: the mean of the runs is within 6 standard errors of the exact value.
+    assert abs(estimates.mean() - source.exact_value()) < 6 * np.sqrt(measured / 8000)
+
+
+def test_prediction_test_can_fail_on_a_wrong_functional():
+    """The same check rejects the seed's printed formula (the factor n on the first integral)."""
+    source = PeakSource()
+    table = source.pilot(pilot_counts(2, 8000), np.random.SeedSequence(12))
+    counts = np.array([300, 700])
+    right = VarianceFunctional(table).value(counts.astype(float))
+    mixture = counts @ table.prefix_pdf[:, :, 0]
+    first_integral = np.sum(table.contributions[:, 0] ** 2 / mixture * _mixture_weight(table))
+    printed = right + (2 - 1) * first_integral
+    estimates, _ = source.estimates(counts, np.random.default_rng(7), 8000)
+    measured = estimates.var(ddof=1)
+    assert right == pytest.approx(measured, rel=0.15)
+    assert printed > 1.5 * measured
+
+
+def _mixture_weight(table: PathTable) -> np.ndarray:
+    """``1 / (M q(z_m))`` of a mixture pilot: the quadrature weight of a plain integral."""
+    return table.path_weight[0] / table.prefix_pdf[0, :, 0]
