@@ -1,0 +1,98 @@
+"""The scene as the kernels see it: one nested NamedTuple of arrays.
+
+:func:`prepare_scene` turns a :class:`renderer.scene.model.Scene` into a
+:class:`KernelScene` (building the BVH and the light tables) once; every kernel takes that
+tuple as its first argument, so adding a field does not change kernel signatures.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from renderer.scene.model import BLEND, CONDUCTOR, DIFFUSE, ROUGH_CONDUCTOR, Materials, Mesh, Scene
+
+from .bvh import BVH, build_bvh
+from .camera import CameraData, camera_data
+from .lights import Lights, build_lights
+
+
+class EmitterData(NamedTuple):
+    """Emitter table (a NamedTuple of arrays, like the model's, for numba)."""
+
+    radiance: np.ndarray  # [E, 3]
+
+
+class KernelScene(NamedTuple):
+    """Everything a kernel reads: mesh, materials, emitters, BVH, light tables, camera."""
+
+    mesh: Mesh
+    materials: Materials
+    emitters: EmitterData
+    bvh: BVH
+    lights: Lights
+    camera: CameraData
+    max_depth: int  # maximum number of path segments, -1 for unbounded
+    rr_depth: int  # Russian roulette from this depth on
+
+
+def _check_scene(scene: Scene) -> None:
+    mesh, mats = scene.mesh, scene.materials
+    n_tris, n_mats = len(mesh.triangles), len(mats.kind)
+    n_emitters = len(scene.emitters.radiance)
+    where = f"scene {scene.name!r}"
+    if n_tris == 0:
+        raise ValueError(f"{where}: the mesh has no triangles")
+    if mesh.normals.shape != mesh.positions.shape:
+        raise ValueError(f"{where}: mesh.normals must have the shape of mesh.positions {mesh.positions.shape}")
+    for field in ("material", "emitter", "shape"):
+        if getattr(mesh, field).shape != (n_tris,):
+            raise ValueError(f"{where}: mesh.{field} must have shape ({n_tris},)")
+    if mesh.material.min() < 0 or mesh.material.max() >= n_mats:
+        raise ValueError(f"{where}: mesh.material holds an index outside 0..{n_mats - 1}")
+    if mesh.emitter.max() >= n_emitters or mesh.emitter.min() < -1:
+        raise ValueError(f"{where}: mesh.emitter holds an index outside -1..{n_emitters - 1}")
+    known = (DIFFUSE, CONDUCTOR, ROUGH_CONDUCTOR, BLEND)
+    for m in range(n_mats):
+        if mats.kind[m] not in known:
+            raise ValueError(f"{where}: material {m} has unknown kind tag {mats.kind[m]}")
+        if mats.kind[m] == ROUGH_CONDUCTOR and not mats.alpha[m] > 0.0:
+            raise ValueError(f"{where}: roughconductor material {m} needs alpha > 0, got {mats.alpha[m]}")
+        if mats.kind[m] == BLEND:
+            for c in mats.children[m]:
+                if not 0 <= c < n_mats or mats.kind[c] == BLEND:
+                    raise ValueError(f"{where}: blend material {m} must point at two leaf materials")
+            if not 0.0 <= mats.weight[m] <= 1.0:
+                raise ValueError(f"{where}: blend material {m} weight must lie in [0, 1]")
+
+
+def prepare_scene(scene: Scene) -> tuple[KernelScene, float]:
+    """Kernel tables of ``scene`` and the seconds spent building the BVH."""
+    _check_scene(scene)
+    mesh = Mesh(
+        np.ascontiguousarray(scene.mesh.positions, dtype=np.float64),
+        np.ascontiguousarray(scene.mesh.normals, dtype=np.float64),
+        np.ascontiguousarray(scene.mesh.triangles, dtype=np.int32),
+        np.ascontiguousarray(scene.mesh.material, dtype=np.int32),
+        np.ascontiguousarray(scene.mesh.emitter, dtype=np.int32),
+        np.ascontiguousarray(scene.mesh.shape, dtype=np.int32),
+    )
+    mats = scene.materials
+    materials = Materials(
+        np.ascontiguousarray(mats.kind, dtype=np.int32),
+        np.ascontiguousarray(mats.reflectance, dtype=np.float64).reshape(-1, 3),
+        np.ascontiguousarray(mats.alpha, dtype=np.float64),
+        np.ascontiguousarray(mats.weight, dtype=np.float64),
+        np.ascontiguousarray(mats.children, dtype=np.int32).reshape(-1, 2),
+        np.ascontiguousarray(mats.twosided, dtype=np.int32),
+    )
+    radiance = np.ascontiguousarray(scene.emitters.radiance, dtype=np.float64).reshape(-1, 3)
+    start = time.perf_counter()
+    bvh = build_bvh(mesh.positions, mesh.triangles)
+    build_seconds = time.perf_counter() - start
+    lights = build_lights(mesh.positions, mesh.triangles, mesh.emitter, radiance)
+    kernel_scene = KernelScene(mesh, materials, EmitterData(radiance), bvh, lights, camera_data(scene.camera),
+                               int(scene.max_depth), int(scene.rr_depth))
+    return kernel_scene, build_seconds

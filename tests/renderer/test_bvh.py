@@ -1,0 +1,164 @@
+"""BVH against brute force on random triangle soups: closest hit, any hit, all hits sorted."""
+
+import numpy as np
+import pytest
+
+from renderer.kernels import bvh as B
+from renderer.kernels.jit import jit
+
+
+def soup(rng, n_tris, size=0.1, clustered=False):
+    centres = rng.random((n_tris, 3))
+    if clustered:  # dense clumps and long thin triangles stress the SAH splits
+        centres = np.concatenate([centres[: n_tris // 2] * 0.05 + 0.5, centres[n_tris // 2:]])
+    corners = centres[:, None, :] + rng.normal(0, size, (n_tris, 3, 3))
+    positions = corners.reshape(-1, 3)
+    triangles = np.arange(3 * n_tris, dtype=np.int32).reshape(n_tris, 3)
+    return positions, triangles
+
+
+def brute_force(positions, triangles, o, d, t_min, t_max):
+    """Every (t, tri) hit of the ray with a plain double-precision Moller-Trumbore, sorted."""
+    p0 = positions[triangles[:, 0]]
+    e1 = positions[triangles[:, 1]] - p0
+    e2 = positions[triangles[:, 2]] - p0
+    p = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / det
+        s = o - p0
+        b1 = np.einsum("ij,ij->i", s, p) * inv
+        q = np.cross(s, e1)
+        b2 = (q @ d) * inv
+        t = np.einsum("ij,ij->i", e2, q) * inv
+    hit = (det != 0) & (b1 >= 0) & (b1 <= 1) & (b2 >= 0) & (b1 + b2 <= 1) & (t > t_min) & (t < t_max)
+    idx = np.flatnonzero(hit)
+    order = np.argsort(t[idx])
+    return t[idx][order], idx[order]
+
+
+@jit
+def _closest_many(bvh, origins, dirs, t_max):
+    n = origins.shape[0]
+    tri = np.empty(n, dtype=np.int64)
+    t = np.empty(n)
+    stack = B.new_stack()
+    for i in range(n):
+        o = (origins[i, 0], origins[i, 1], origins[i, 2])
+        d = (dirs[i, 0], dirs[i, 1], dirs[i, 2])
+        tri[i], t[i], _, _ = B.closest_hit(bvh, o, d, 0.0, t_max[i], stack)
+    return tri, t
+
+
+@jit
+def _any_many(bvh, origins, dirs, t_max):
+    n = origins.shape[0]
+    out = np.empty(n, dtype=np.bool_)
+    stack = B.new_stack()
+    for i in range(n):
+        o = (origins[i, 0], origins[i, 1], origins[i, 2])
+        d = (dirs[i, 0], dirs[i, 1], dirs[i, 2])
+        out[i] = B.any_hit(bvh, o, d, 0.0, t_max[i], stack)
+    return out
+
+
+@jit
+def _all(bvh, o, d, t_min, t_max, capacity):
+    out_t = np.empty(capacity)
+    out_tri = np.empty(capacity, dtype=np.int32)
+    b1 = np.empty(capacity)
+    b2 = np.empty(capacity)
+    n = B.all_hits(bvh, (o[0], o[1], o[2]), (d[0], d[1], d[2]), t_min, t_max, B.new_stack(), out_t, out_tri, b1, b2)
+    return n, out_t, out_tri, b1, b2
+
+
+def rays(rng, n, positions=None, triangles=None):
+    """Random rays; with a mesh given, half of them aim at random triangles' centroids."""
+    origins = rng.random((n, 3)) * 1.6 - 0.3
+    dirs = rng.normal(size=(n, 3))
+    if positions is not None:
+        aim = rng.integers(0, len(triangles), n // 2)
+        dirs[: n // 2] = positions[triangles[aim]].mean(axis=1) - origins[: n // 2]
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    return origins, dirs
+
+
+@pytest.mark.parametrize("n_tris,clustered", [(1, False), (7, False), (300, False), (3000, True)])
+def test_closest_and_any_hit_match_brute_force(n_tris, clustered):
+    rng = np.random.default_rng(n_tris)
+    positions, triangles = soup(rng, n_tris, clustered=clustered)
+    bvh = B.build_bvh(positions, triangles)
+    assert sorted(bvh.tri_index) == list(range(n_tris))
+    origins, dirs = rays(rng, 2000, positions, triangles)
+    t_max = np.where(rng.random(2000) < 0.5, np.inf, rng.random(2000))
+    tri, t = _closest_many(bvh, origins, dirs, t_max)
+    blocked = _any_many(bvh, origins, dirs, t_max)
+    n_hits = 0
+    for i in range(len(origins)):
+        ts, idx = brute_force(positions, triangles, origins[i], dirs[i], 0.0, t_max[i])
+        if len(ts) == 0:
+            assert tri[i] == -1 and t[i] == np.inf and not blocked[i]
+        else:
+            n_hits += 1
+            assert t[i] == pytest.approx(ts[0], rel=1e-12)
+            assert tri[i] == idx[0] or ts[1] == pytest.approx(ts[0], rel=1e-12)  # ties: either triangle
+            assert blocked[i]
+    assert n_hits > 400
+
+
+def test_all_hits_are_every_crossing_sorted():
+    rng = np.random.default_rng(5)
+    positions, triangles = soup(rng, 2000, size=0.2, clustered=True)
+    bvh = B.build_bvh(positions, triangles)
+    origins, dirs = rays(rng, 300, positions, triangles)
+    total = 0
+    for i in range(len(origins)):
+        ts, idx = brute_force(positions, triangles, origins[i], dirs[i], 0.05, 5.0)
+        n, out_t, out_tri, b1, b2 = _all(bvh, origins[i], dirs[i], 0.05, 5.0, 4096)
+        assert n == len(ts)
+        np.testing.assert_allclose(out_t[:n], ts, rtol=1e-12)
+        assert set(out_tri[:n]) == set(idx)
+        assert (np.diff(out_t[:n]) >= 0).all()
+        # the barycentrics reproduce the hit point
+        for k in range(n):
+            p = positions[triangles[out_tri[k]]]
+            point = (1 - b1[k] - b2[k]) * p[0] + b1[k] * p[1] + b2[k] * p[2]
+            np.testing.assert_allclose(point, origins[i] + out_t[k] * dirs[i], atol=1e-10)
+        total += n
+    assert total > 1000
+
+
+def test_all_hits_reports_overflow():
+    rng = np.random.default_rng(6)
+    positions, triangles = soup(rng, 500, size=0.3)
+    bvh = B.build_bvh(positions, triangles)
+    o, d = np.array([-1.0, 0.5, 0.5]), np.array([1.0, 0.0, 0.0])
+    n_full, t_full, *_ = _all(bvh, o, d, 0.0, np.inf, 1024)
+    assert n_full > 8
+    n_small, t_small, *_ = _all(bvh, o, d, 0.0, np.inf, 4)
+    assert n_small == n_full  # the caller learns the size it needs
+
+
+def test_sah_build_is_a_proper_hierarchy():
+    rng = np.random.default_rng(7)
+    positions, triangles = soup(rng, 5000, clustered=True)
+    bvh = B.build_bvh(positions, triangles)
+    leaf = bvh.node_count > 0
+    assert bvh.node_count[leaf].sum() == 5000
+    assert bvh.node_count.max() <= B.MAX_LEAF_SIZE
+    # every child box lies inside its parent box
+    for node in np.flatnonzero(~leaf):
+        for child in (bvh.node_child[node], bvh.node_child[node] + 1):
+            assert (bvh.node_min[child] >= bvh.node_min[node]).all()
+            assert (bvh.node_max[child] <= bvh.node_max[node]).all()
+    assert len(bvh.node_count) <= 2 * 5000 - 1  # a binary tree over at most 5000 leaves
+    assert bvh.node_count[leaf].mean() > 1.2  # SAH keeps cheap leaves of several triangles
+
+
+def test_bad_meshes_are_rejected_with_a_message():
+    with pytest.raises(ValueError, match="positions"):
+        B.build_bvh(np.zeros((3, 2)), np.zeros((1, 3), dtype=np.int32))
+    with pytest.raises(ValueError, match="triangles"):
+        B.build_bvh(np.zeros((3, 3)), np.zeros((0, 3), dtype=np.int32))
+    with pytest.raises(ValueError, match="out of range"):
+        B.build_bvh(np.zeros((3, 3)), np.array([[0, 1, 3]], dtype=np.int32))

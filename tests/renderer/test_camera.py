@@ -1,0 +1,100 @@
+"""Camera: Mitsuba's primary-ray formula, projection back to pixels, pdf and importance."""
+
+import math
+
+import numpy as np
+import pytest
+
+from renderer.kernels import camera as C
+from renderer.kernels.jit import jit
+from tests.renderer.handmade import lookat_camera
+
+CAM = lookat_camera((1.0, 2.0, 3.0), (-0.5, 0.3, -1.0), (0.1, 1.0, 0.2), 50.0, 32, 24)
+DATA = C.camera_data(CAM)
+
+
+def readme_direction(cam, row, col, u, v):
+    x, y = (col + u) / cam.width, (row + v) / cam.height
+    t = math.tan(cam.fov_x / 2)
+    aspect = cam.width / cam.height
+    d = (1 - 2 * x) * t * cam.left + (1 - 2 * y) * (t / aspect) * cam.up + cam.direction
+    return d / np.linalg.norm(d)
+
+
+def test_primary_rays_follow_the_scene_convention():
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        row, col = rng.integers(0, 24), rng.integers(0, 32)
+        u, v = rng.random(2)
+        o, d = C.generate_ray(DATA, row, col, u, v)
+        expected = readme_direction(CAM, row, col, u, v)
+        np.testing.assert_allclose(d, expected, rtol=1e-12, atol=1e-14)
+        cos = np.dot(expected, CAM.direction)
+        np.testing.assert_allclose(o, CAM.origin + expected * 0.01 / cos, rtol=1e-12)
+
+
+def test_row_zero_is_the_top_and_column_zero_the_left():
+    _, top = C.generate_ray(DATA, 0, 16, 0.5, 0.5)
+    _, bottom = C.generate_ray(DATA, 23, 16, 0.5, 0.5)
+    assert np.dot(top, CAM.up) > 0 > np.dot(bottom, CAM.up)
+    _, left = C.generate_ray(DATA, 12, 0, 0.5, 0.5)
+    _, right = C.generate_ray(DATA, 12, 31, 0.5, 0.5)
+    assert np.dot(left, CAM.left) > 0 > np.dot(right, CAM.left)
+
+
+def test_projection_inverts_ray_generation():
+    rng = np.random.default_rng(2)
+    for _ in range(500):
+        row, col = rng.integers(0, 24), rng.integers(0, 32)
+        u, v = rng.uniform(0.01, 0.99, 2)
+        o, d = C.generate_ray(DATA, row, col, u, v)
+        distance = rng.uniform(0.5, 20.0)
+        ok, r, c, d_back, dist = C.camera_project(DATA, tuple(np.array(o) + distance * np.array(d)))
+        assert ok and (r, c) == (row, col)
+        np.testing.assert_allclose(d_back, d, atol=1e-12)
+    ok, *_ = C.camera_project(DATA, tuple(CAM.origin - CAM.direction))  # behind the camera
+    assert not ok
+    ok, *_ = C.camera_project(DATA, tuple(CAM.origin + 0.001 * CAM.direction))  # before the near plane
+    assert not ok
+
+
+@jit
+def _pdf_and_importance(cam, dirs):
+    pdf = np.empty(dirs.shape[0])
+    we = np.empty(dirs.shape[0])
+    for i in range(dirs.shape[0]):
+        d = (dirs[i, 0], dirs[i, 1], dirs[i, 2])
+        pdf[i] = C.camera_pdf_w(cam, d)
+        we[i] = C.camera_importance(cam, d)
+    return pdf, we
+
+
+def test_direction_pdf_integrates_to_one_and_matches_the_importance():
+    rng = np.random.default_rng(3)
+    n = 2_000_000
+    dirs = rng.normal(size=(n, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    pdf, we = _pdf_and_importance(DATA, dirs)
+    estimate = pdf * 4 * math.pi  # E over uniform directions of pdf / (1 / 4 pi)
+    mean, se = estimate.mean(), estimate.std() / math.sqrt(n)
+    assert abs(mean - 1.0) < 6 * se  # 6 sigma: false failure 2e-9
+    cos = dirs @ CAM.direction
+    inside = pdf > 0
+    np.testing.assert_allclose(we[inside] * cos[inside], pdf[inside], rtol=1e-12)
+    assert (we[~inside] == 0).all()
+    # the pdf of the primary rays is the density of the film mapping: check at a pixel centre
+    _, d = C.generate_ray(DATA, 5, 7, 0.5, 0.5)
+    h = 1e-4
+    _, du = C.generate_ray(DATA, 5, 7, 0.5 + h, 0.5)
+    _, dv = C.generate_ray(DATA, 5, 7, 0.5, 0.5 + h)
+    solid_angle = np.linalg.norm(np.cross(np.subtract(du, d), np.subtract(dv, d)))  # of an h x h patch
+    pixel_fraction = h * h / (32 * 24)
+    assert C.camera_pdf_w(DATA, d) == pytest.approx(pixel_fraction / solid_angle, rel=1e-3)
+
+
+def test_bad_cameras_are_rejected():
+    bad = CAM._replace(width=0)
+    with pytest.raises(ValueError, match="width"):
+        C.camera_data(bad)
+    with pytest.raises(ValueError, match="fov"):
+        C.camera_data(CAM._replace(fov_x=4.0))
