@@ -1,0 +1,437 @@
+"""Global ray-bundle stochastic iteration: line grid, transfer, reflection, eye gather.
+
+One iteration of ``docs/raybundle.md`` with global direction ``d``:
+
+1. :func:`bundle_transfer` casts a grid of parallel lines along ``d`` over the disk that
+   covers the scene's bounding sphere, offset by a random shift of the grid; along every
+   line the hits come sorted by t, and each pair of consecutive hits exchanges radiance
+   both ways (:func:`transfer_line`). What a patch side receives is *flux* per unit
+   solid angle: ``spacing^2 * L`` per line.
+2. :func:`vertex_density` turns the patches' ``flux / area`` into Gouraud vertex values.
+3. :func:`bundle_gather` makes the eye image of the iteration at fixed primary hits.
+4. :func:`bundle_reflect` reflects the received flux towards the next direction and adds
+   the emission: the state the next iteration transfers.
+
+State layout: ``state[p, side, c]`` is the value leaving side ``side`` (0 front, 1 back)
+of patch ``p`` towards whichever of ``+d`` / ``-d`` lies in that side's hemisphere.
+Channels ``c``: 0-2 RGB radiance; with incoming terms (9 channels) 3-5 the random-walk
+term ``I_1`` and 6-8 the ray-bundle term ``I_2`` (THEORY.md section 5, per RGB channel).
+The back of a one-sided surface absorbs and sends nothing.
+
+Estimators. A line hits a patch of area A with probability ``A cos_g / spacing^2`` over
+the random grid shift, so ``L_in = flux / (A cos_g)`` is unbiased; both directions of a
+line make the incoming direction uniform on each side's hemisphere (density ``1 / 2pi``):
+``L_out = Le + 2pi f cos_s L_in``. For the incoming terms, with ``w = f cos_s``:
+``I_1 <- Le^2 + w I_1`` and ``I_2 <- 2pi Le^2 + 2pi w^2 I_2`` (eq. 5.3 of docs/raybundle.md).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import prange
+
+from . import vec
+from .bsdf import bsdf_eval
+from .bvh import all_hits, closest_hit, new_stack
+from .camera import generate_ray
+from .data import KernelScene
+from .geometry import surface_point
+from .frame import frame_from_normal, to_local
+from .jit import jit, parallel_jit
+from .lattice import locate
+from .lights import emitted
+from .rng import sample_key, uniform
+
+TWO_PI = 2.0 * math.pi
+RADIANCE_CHANNELS = 3
+ALL_CHANNELS = 9  # radiance, I_1, I_2 (RGB each)
+N_CHUNKS = 16  # line rows are split into this many chunks, whatever the thread count
+
+
+class BundleData(NamedTuple):
+    """Patch tables as the kernels read them (see :mod:`renderer.patches`)."""
+
+    tri_normal: np.ndarray  # [T, 3] unit geometric normal of each triangle
+    tri_n: np.ndarray  # [T] int32 lattice resolution
+    tri_patch_offset: np.ndarray  # [T] int64
+    tri_vertex_offset: np.ndarray  # [T] int64 first lattice vertex of each triangle
+    lattice_to_vertex: np.ndarray  # [L] int32 welded Gouraud vertex of each lattice vertex
+    patch_triangle: np.ndarray  # [P] int32
+    patch_area: np.ndarray  # [P]
+    patch_normal: np.ndarray  # [P, 3] shading normal at the patch centroid
+    vertex_patch_ptr: np.ndarray  # [V + 1] int64
+    vertex_patch: np.ndarray  # [nnz] int32
+    vertex_patch_weight: np.ndarray  # [nnz]
+    center: np.ndarray  # [3] bounding-sphere centre
+    radius: float  # bounding-sphere radius
+
+
+class EyeSamples(NamedTuple):
+    """Fixed primary hits, ``eye_spp`` consecutive rows per pixel (row-major pixels)."""
+
+    patch: np.ndarray  # [S] int32, -1 when the sample sees nothing that reflects or emits
+    triangle: np.ndarray  # [S] int32 mesh triangle of the hit
+    side: np.ndarray  # [S] int32 side of the patch the eye sees
+    vertex: np.ndarray  # [S, 3] int32 welded Gouraud vertices of the hit's lattice cell
+    vertex_weight: np.ndarray  # [S, 3] barycentric weights on them
+    normal_g: np.ndarray  # [S, 3] geometric normal of the hit's triangle (front side)
+    normal_s: np.ndarray  # [S, 3] shading normal at the hit (front side)
+    to_eye: np.ndarray  # [S, 3] unit direction from the hit to the camera
+    emission: np.ndarray  # [S, 3] radiance emitted towards the camera
+
+
+@jit
+def side_towards(n_g, d):
+    """The side (0 front, 1 back) of a surface with normal ``n_g`` that faces direction ``d``."""
+    return 0 if vec.dot(n_g, d) > 0.0 else 1
+
+
+@jit
+def transfer_line(n_hits, hit_patch, hit_side, state, flux, weight):
+    """Exchange ``weight * state`` between consecutive hits of one line, both ways.
+
+    ``hit_side[k]`` is the side of hit k that faces the line's direction ``+d``. The pair
+    (k, k + 1) couples side ``hit_side[k]`` of hit k with the side of hit k + 1 facing
+    ``-d``: each sends its state to the other. Returns the RGB sum of what leaves the
+    line's two ends (hit 0 towards ``-d``, the last hit towards ``+d``): the only power
+    a line loses, zero in a closed scene.
+    """
+    n_channels = state.shape[2]
+    for k in range(n_hits - 1):
+        a, sa = hit_patch[k], hit_side[k]
+        b, sb = hit_patch[k + 1], 1 - hit_side[k + 1]
+        for c in range(n_channels):
+            to_b = state[a, sa, c]
+            flux[a, sa, c] += weight * state[b, sb, c]
+            flux[b, sb, c] += weight * to_b
+    escaped = 0.0
+    if n_hits > 0:
+        first, last = hit_patch[0], hit_patch[n_hits - 1]
+        for c in range(RADIANCE_CHANNELS):
+            escaped += weight * (state[first, 1 - hit_side[0], c] + state[last, hit_side[n_hits - 1], c])
+    return escaped
+
+
+@jit
+def line_frame(d):
+    """Two unit vectors spanning the plane perpendicular to the line direction ``d``."""
+    s, t, _ = frame_from_normal(d)
+    return s, t
+
+
+@parallel_jit
+def bundle_transfer(bvh, bundle, d, resolution, shift_x, shift_y, state, flux_chunks):
+    """Transfer ``state`` along the grid of lines in direction ``d`` (step 1 of the module).
+
+    The grid has ``resolution + 1`` lines per axis with spacing ``2 radius / resolution``,
+    shifted by ``(shift_x, shift_y)`` spacings, so it covers the bounding disk for any
+    shift; lines outside the disk are skipped. Chunk ``k`` of the rows adds into
+    ``flux_chunks[k]`` (zeroed here), so no two threads write one array and the sum does
+    not depend on the thread count. Returns ``(lines cast, escaped RGB power)``.
+    """
+    n_chunks = flux_chunks.shape[0]
+    cast = np.zeros(n_chunks, dtype=np.int64)
+    escaped = np.zeros(n_chunks)
+    for chunk in prange(n_chunks):
+        _transfer_chunk(bvh, bundle, d, resolution, shift_x, shift_y, state, flux_chunks, chunk, cast, escaped)
+    return cast.sum(), escaped.sum()
+
+
+@jit
+def _transfer_chunk(bvh, bundle, direction, resolution, shift_x, shift_y, state, flux_chunks, chunk, cast, escaped):
+    """The rows of chunk ``chunk`` of :func:`bundle_transfer`."""
+    n_chunks = flux_chunks.shape[0]
+    flux = flux_chunks[chunk]
+    flux[:] = 0.0
+    d = (direction[0], direction[1], direction[2])
+    radius = bundle.radius
+    spacing = 2.0 * radius / resolution
+    weight = spacing * spacing
+    e1, e2 = line_frame(d)
+    center = vec.row(bundle.center.reshape(1, 3), 0)
+    n_lines = resolution + 1
+    stack = new_stack()
+    capacity = 64
+    hit_t = np.empty(capacity)
+    hit_tri = np.empty(capacity, dtype=np.int32)
+    hit_b1 = np.empty(capacity)
+    hit_b2 = np.empty(capacity)
+    hit_patch = np.empty(capacity, dtype=np.int64)
+    hit_side = np.empty(capacity, dtype=np.int64)
+    for row in range(chunk * n_lines // n_chunks, (chunk + 1) * n_lines // n_chunks):
+        y = -radius + (row - shift_y) * spacing
+        for col in range(n_lines):
+            x = -radius + (col - shift_x) * spacing
+            if x * x + y * y > radius * radius:
+                continue
+            o = vec.madd(vec.madd(vec.madd(center, e1, x), e2, y), d, -1.001 * radius)
+            n = all_hits(bvh, o, d, 0.0, 2.002 * radius, stack, hit_t, hit_tri, hit_b1, hit_b2)
+            if n > capacity:
+                capacity = 2 * n
+                hit_t = np.empty(capacity)
+                hit_tri = np.empty(capacity, dtype=np.int32)
+                hit_b1 = np.empty(capacity)
+                hit_b2 = np.empty(capacity)
+                hit_patch = np.empty(capacity, dtype=np.int64)
+                hit_side = np.empty(capacity, dtype=np.int64)
+                n = all_hits(bvh, o, d, 0.0, 2.002 * radius, stack, hit_t, hit_tri, hit_b1, hit_b2)
+            cast[chunk] += 1
+            for k in range(n):
+                tri = hit_tri[k]
+                local = locate(bundle.tri_n[tri], hit_b1[k], hit_b2[k])[0]
+                hit_patch[k] = bundle.tri_patch_offset[tri] + local
+                hit_side[k] = side_towards(vec.row(bundle.tri_normal, tri), d)
+            escaped[chunk] += transfer_line(n, hit_patch, hit_side, state, flux, weight)
+
+
+@parallel_jit
+def sum_chunks(flux_chunks, flux):
+    """``flux = sum over chunks`` in chunk order (bit-identical for any thread count)."""
+    n_patches = flux.shape[0]
+    for p in prange(n_patches):
+        for side in range(2):
+            for c in range(flux.shape[2]):
+                total = 0.0
+                for k in range(flux_chunks.shape[0]):
+                    total += flux_chunks[k, p, side, c]
+                flux[p, side, c] = total
+
+
+@parallel_jit
+def vertex_density(bundle, flux, density):
+    """Gouraud vertex values ``density[v] = area-weighted mean of flux / area`` over its patches."""
+    ptr, patches, weights = bundle.vertex_patch_ptr, bundle.vertex_patch, bundle.vertex_patch_weight
+    for v in prange(density.shape[0]):
+        for side in range(2):
+            for c in range(density.shape[2]):
+                total = 0.0
+                for k in range(ptr[v], ptr[v + 1]):
+                    p = patches[k]
+                    total += weights[k] * flux[p, side, c] / bundle.patch_area[p]
+                density[v, side, c] = total
+
+
+@jit
+def _facing(n_g, side, d):
+    """Whichever of ``+d`` / ``-d`` (an array or tuple) lies in the hemisphere of side ``side``."""
+    s = n_g[0] * d[0] + n_g[1] * d[1] + n_g[2] * d[2]
+    if side == 1:
+        s = -s
+    if s > 0.0:
+        return (d[0], d[1], d[2])
+    return (-d[0], -d[1], -d[2])
+
+
+@jit
+def _reflection(materials, m, n_g, n_s, to_viewer, from_light):
+    """``(f, cos_s, cos_g)`` for light arriving from ``from_light`` and leaving to ``to_viewer``."""
+    frame = frame_from_normal(n_s)
+    wi = to_local(frame, to_viewer)
+    wo = to_local(frame, from_light)
+    f = bsdf_eval(materials, m, wi, wo)
+    return f, abs(wo[2]), abs(vec.dot(n_g, from_light))
+
+
+@jit
+def bundle_reflect(scene, bundle, flux, d_in, d_out, state):
+    """The next state: emission plus the received flux reflected towards ``+-d_out``.
+
+    ``flux`` arrived along ``+-d_in``; ``L_in = flux / (area cos_g)`` and the reflected
+    radiance ``2pi f cos_s L_in``; the incoming terms follow the module docstring. The
+    back of a one-sided material gets zero.
+    """
+    _reflect_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
+        scene.max_depth, scene.rr_depth, bundle, flux, d_in, d_out, state)
+
+
+@parallel_jit
+def _reflect_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, flux, d_in, d_out,
+                      state):
+    # numba's parallel loops take flat tuples only: the scene is rebuilt inside the loop
+    for p in prange(state.shape[0]):
+        scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
+        _reflect_patch(scene, bundle, flux, d_in, d_out, state, p)
+
+
+@jit
+def _reflect_patch(scene, bundle, flux, d_in, d_out, state, p):
+    """Both sides of patch ``p`` in :func:`bundle_reflect`."""
+    mesh, materials = scene.mesh, scene.materials
+    n_channels = state.shape[2]
+    tri = bundle.patch_triangle[p]
+    m = mesh.material[tri]
+    n_g = vec.row(bundle.tri_normal, tri)
+    n_s = vec.row(bundle.patch_normal, p)
+    for side in range(2):
+        if side == 1 and materials.twosided[m] == 0:
+            state[p, 1, :] = 0.0
+            continue
+        from_light = _facing(n_g, side, d_in)
+        to_viewer = _facing(n_g, side, d_out)
+        le = (0.0, 0.0, 0.0)
+        if side == 0:
+            le = emitted(scene.emitters.radiance, mesh.emitter[tri], n_s, to_viewer)
+        f, cos_s, cos_g = _reflection(materials, m, n_g, n_s, to_viewer, from_light)
+        g = 0.0
+        if cos_g > 0.0:
+            g = cos_s / (cos_g * bundle.patch_area[p])
+        for c in range(RADIANCE_CHANNELS):
+            state[p, side, c] = le[c] + TWO_PI * f[c] * g * flux[p, side, c]
+            if n_channels == ALL_CHANNELS:
+                le2 = le[c] * le[c]
+                state[p, side, 3 + c] = le2 + f[c] * g * flux[p, side, 3 + c]
+                state[p, side, 6 + c] = TWO_PI * (le2 + f[c] * f[c] * cos_s * g * flux[p, side, 6 + c])
+
+
+@jit
+def gather_sample(scene, eye, s, density, d_in):
+    """One eye sample of the iteration: ``(radiance, w_eye, I_1, I_2)``.
+
+    ``radiance = Le + 2pi f cos_s L_in`` with ``L_in`` Gouraud-interpolated; ``w_eye =
+    f cos_s`` is the photon-reflection density w(omega_eye, omega_1) of THEORY.md section 5
+    and ``I_1, I_2`` the interpolated incoming terms at the hit (zero without them).
+    """
+    zero = (0.0, 0.0, 0.0)
+    p = eye.patch[s]
+    if p < 0:
+        return vec.row(eye.emission, s), zero, zero, zero
+    side = eye.side[s]
+    tri = eye.triangle[s]
+    n_g = vec.row(eye.normal_g, s)
+    from_light = _facing(n_g, side, d_in)
+    f, cos_s, cos_g = _reflection(scene.materials, scene.mesh.material[tri], n_g,
+                                  vec.row(eye.normal_s, s), vec.row(eye.to_eye, s), from_light)
+    if cos_g <= 0.0:
+        return vec.row(eye.emission, s), zero, zero, zero
+    values = np.zeros(density.shape[2])
+    for k in range(3):
+        v, wk = eye.vertex[s, k], eye.vertex_weight[s, k]
+        for c in range(density.shape[2]):
+            values[c] += wk * density[v, side, c]
+    g = cos_s / cos_g
+    radiance = vec.add(vec.row(eye.emission, s), vec.scale(vec.mul(f, (values[0], values[1], values[2])), TWO_PI * g))
+    if density.shape[2] < ALL_CHANNELS:
+        return radiance, vec.scale(f, cos_s), zero, zero
+    i1 = vec.scale((values[3], values[4], values[5]), 1.0 / cos_g)
+    i2 = vec.scale((values[6], values[7], values[8]), 1.0 / cos_g)
+    return radiance, vec.scale(f, cos_s), i1, i2
+
+
+@jit
+def bundle_gather(scene, eye, eye_spp, density, d_in, image):
+    """The eye image of one iteration: ``image[pixel]`` = mean of its ``eye_spp`` samples."""
+    _gather_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
+        scene.max_depth, scene.rr_depth, eye, eye_spp, density, d_in, image)
+
+
+@parallel_jit
+def _gather_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, eye, eye_spp, density, d_in,
+                     image):
+    for pixel in prange(image.shape[0]):
+        scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
+        _gather_pixel(scene, eye, eye_spp, density, d_in, image, pixel)
+
+
+@jit
+def _gather_pixel(scene, eye, eye_spp, density, d_in, image, pixel):
+    total = (0.0, 0.0, 0.0)
+    for s in range(pixel * eye_spp, (pixel + 1) * eye_spp):
+        total = vec.add(total, gather_sample(scene, eye, s, density, d_in)[0])
+    for c in range(3):
+        image[pixel, c] = total[c] / eye_spp
+
+
+@jit
+def bundle_gather_terms(scene, eye, density, d_in, radiance, w_eye, incoming_rw, incoming_rb):
+    """Per eye sample: radiance, ``w_eye`` and the incoming terms (see :func:`gather_sample`)."""
+    _gather_terms_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
+        scene.max_depth, scene.rr_depth, eye, density, d_in, radiance, w_eye, incoming_rw, incoming_rb)
+
+
+@parallel_jit
+def _gather_terms_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, eye, density, d_in,
+                           radiance, w_eye, incoming_rw, incoming_rb):
+    for s in prange(radiance.shape[0]):
+        scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
+        _store_terms(gather_sample(scene, eye, s, density, d_in), s, radiance, w_eye, incoming_rw, incoming_rb)
+
+
+@jit
+def _store_terms(terms, s, radiance, w_eye, incoming_rw, incoming_rb):
+    r, w, i1, i2 = terms
+    for c in range(3):
+        radiance[s, c] = r[c]
+        w_eye[s, c] = w[c]
+        incoming_rw[s, c] = i1[c]
+        incoming_rb[s, c] = i2[c]
+
+
+@jit
+def find_eye_samples(scene, bundle, eye_spp, seed, patch, triangle, side, vertex, vertex_weight,
+                     normal_g, normal_s, to_eye, emission):
+    """Trace the fixed primary rays: ``eye_spp`` jittered samples per pixel, row-major.
+
+    The jitter of sample k of pixel i is ``uniform(sample_key(seed, i, k), 0 / 1)``. A
+    sample on the back of a one-sided surface, or seeing nothing, gets ``patch = -1``.
+    """
+    _eye_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
+        scene.max_depth, scene.rr_depth, bundle, eye_spp, seed, patch, triangle, side, vertex, vertex_weight, normal_g, normal_s,
+                  to_eye, emission)
+
+
+@parallel_jit
+def _eye_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, eye_spp, seed, patch,
+                  triangle, side, vertex, vertex_weight, normal_g, normal_s, to_eye, emission):
+    for pixel in prange(camera.width * camera.height):
+        scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
+        stack = new_stack()
+        for k in range(eye_spp):
+            _eye_sample(scene, bundle, pixel, k, pixel * eye_spp + k, seed, stack, patch, triangle, side, vertex,
+                        vertex_weight, normal_g, normal_s, to_eye, emission)
+
+
+@jit
+def _eye_sample(scene, bundle, pixel, k, s, seed, stack, patch, triangle, side, vertex, vertex_weight,
+                normal_g, normal_s, to_eye, emission):
+    """Row ``s`` of the eye samples: sample ``k`` of ``pixel``."""
+    cam, mesh = scene.camera, scene.mesh
+    key = sample_key(seed, pixel, k)
+    o, d = generate_ray(cam, pixel // cam.width, pixel % cam.width, uniform(key, 0), uniform(key, 1))
+    tri, _, b1, b2 = closest_hit(scene.bvh, o, d, 0.0, np.inf, stack)
+    patch[s] = -1
+    triangle[s] = max(tri, 0)
+    side[s] = 0
+    vertex[s, :] = 0
+    vertex_weight[s, :] = 0.0
+    normal_g[s, :] = 0.0
+    normal_s[s, :] = 0.0
+    to_eye[s, :] = 0.0
+    emission[s, :] = 0.0
+    if tri < 0:
+        return
+    _, n_g, n_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
+    w = vec.neg(d)
+    sd = side_towards(n_g, w)
+    if sd == 1 and scene.materials.twosided[mesh.material[tri]] == 0:
+        return
+    local, c0, c1, c2, w0, w1, w2 = locate(bundle.tri_n[tri], b1, b2)
+    base = bundle.tri_vertex_offset[tri]
+    patch[s] = bundle.tri_patch_offset[tri] + local
+    side[s] = sd
+    vertex[s, 0] = bundle.lattice_to_vertex[base + c0]
+    vertex[s, 1] = bundle.lattice_to_vertex[base + c1]
+    vertex[s, 2] = bundle.lattice_to_vertex[base + c2]
+    vertex_weight[s, 0] = w0
+    vertex_weight[s, 1] = w1
+    vertex_weight[s, 2] = w2
+    le = (0.0, 0.0, 0.0)
+    if sd == 0:
+        le = emitted(scene.emitters.radiance, mesh.emitter[tri], n_s, w)
+    for c in range(3):
+        normal_g[s, c] = n_g[c]
+        normal_s[s, c] = n_s[c]
+        to_eye[s, c] = w[c]
+        emission[s, c] = le[c]

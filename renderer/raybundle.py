@@ -1,0 +1,249 @@
+"""Global ray-bundle stochastic iteration (Szirmay-Kalos): the Python-facing engine.
+
+:class:`RayBundleIteration` owns the patches, the fixed eye samples and the iteration
+state of one scene. Each call of :meth:`RayBundleIteration.step` runs one iteration of
+``docs/raybundle.md`` and returns its eye image; single images do not converge, their
+running average (:meth:`RayBundleIteration.iterate`, :attr:`RayBundleIteration.image`)
+does. Random numbers are a pure function of ``(seed, iteration)``, so a run is
+reproducible and independent of the thread count.
+
+The technique ``raybundle`` of :func:`renderer.render.render` wraps this engine
+(:mod:`renderer.techniques.raybundle`); the misseries adapter
+(:mod:`renderer.adapters.raybundle`) and the combined renderer drive it directly.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from renderer.kernels.data import KernelScene
+from renderer.kernels.raybundle import (
+    ALL_CHANNELS,
+    N_CHUNKS,
+    RADIANCE_CHANNELS,
+    BundleData,
+    EyeSamples,
+    bundle_gather,
+    bundle_gather_terms,
+    bundle_reflect,
+    bundle_transfer,
+    find_eye_samples,
+    sum_chunks,
+    vertex_density,
+)
+from renderer.kernels.rng import uniform_array
+from renderer.patches import Patches, subdivide
+
+DEFAULT_PATCHES = 25_000
+DEFAULT_LINES = 512
+DEFAULT_EYE_SPP = 4
+DEFAULT_BURN_IN = 16
+_DIRECTION_STREAM = 2**40  # the "pixel" index of the per-iteration random numbers
+
+
+def _positive_int(name: str, value) -> int:
+    if isinstance(value, bool) or int(value) != value or value < 1:
+        raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+    return int(value)
+
+
+def iteration_direction(seed: int, iteration: int) -> tuple[np.ndarray, float, float]:
+    """Global direction (uniform on the sphere) and grid shift of ``iteration``."""
+    u = uniform_array(np.uint64(seed), np.uint64(_DIRECTION_STREAM), np.uint64(iteration), 4)
+    z = 1.0 - 2.0 * u[0]
+    phi = 2.0 * math.pi * u[1]
+    r = math.sqrt(max(0.0, 1.0 - z * z))
+    d = np.array([r * math.cos(phi), r * math.sin(phi), z])
+    return d, float(u[2]), float(u[3])
+
+
+def bundle_data(kernel_scene: KernelScene, patches: Patches) -> BundleData:
+    """Kernel tables of ``patches`` on the scene, with the scene's bounding sphere."""
+    mesh = kernel_scene.mesh
+    p = mesh.positions[mesh.triangles]
+    normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+    b1, b2 = patches.patch_center[:, 0:1], patches.patch_center[:, 1:2]
+    corner_normals = mesh.normals[mesh.triangles[patches.patch_triangle]]
+    shading = (1.0 - b1 - b2) * corner_normals[:, 0] + b1 * corner_normals[:, 1] + b2 * corner_normals[:, 2]
+    length = np.linalg.norm(shading, axis=1, keepdims=True)
+    degenerate = length[:, 0] == 0.0
+    shading = np.where(degenerate[:, None], normal[patches.patch_triangle], shading / np.maximum(length, 1e-300))
+    lo, hi = mesh.positions.min(axis=0), mesh.positions.max(axis=0)
+    center = 0.5 * (lo + hi)
+    radius = float(0.5 * np.linalg.norm(hi - lo) * (1.0 + 1e-6)) or 1.0
+    return BundleData(
+        np.ascontiguousarray(normal),
+        patches.tri_n,
+        patches.tri_patch_offset,
+        patches.tri_vertex_offset,
+        patches.lattice_to_vertex,
+        patches.patch_triangle,
+        patches.patch_area,
+        np.ascontiguousarray(shading),
+        patches.vertex_patch_ptr,
+        patches.vertex_patch,
+        patches.vertex_patch_weight,
+        center,
+        radius,
+    )
+
+
+def eye_samples(kernel_scene: KernelScene, bundle: BundleData, eye_spp: int, seed: int) -> EyeSamples:
+    """The fixed primary hits: ``eye_spp`` jittered samples per pixel."""
+    cam = kernel_scene.camera
+    n = cam.width * cam.height * eye_spp
+    arrays = EyeSamples(
+        np.empty(n, dtype=np.int32),
+        np.empty(n, dtype=np.int32),
+        np.empty(n, dtype=np.int32),
+        np.empty((n, 3), dtype=np.int32),
+        np.empty((n, 3)),
+        np.empty((n, 3)),
+        np.empty((n, 3)),
+        np.empty((n, 3)),
+        np.empty((n, 3)),
+    )
+    find_eye_samples(kernel_scene, bundle, eye_spp, np.uint64(seed), *arrays)
+    return arrays
+
+
+class RayBundleIteration:
+    """Ray-bundle stochastic iteration on one scene.
+
+    Parameters
+    ----------
+    kernel_scene
+        The scene as :func:`renderer.kernels.data.prepare_scene` gives it.
+    patches
+        Target patch count (default 25,000), or a ready :class:`renderer.patches.Patches`.
+    max_edge
+        Subdivide by longest patch edge instead of by count (scene units).
+    lines
+        Lines per axis of the bundle grid over the bounding disk (``lines^2`` per iteration
+        up to the disk's share pi/4).
+    eye_spp
+        Fixed primary hits per pixel (jittered, box filter).
+    burn_in
+        Iterations run before the running average starts, so that the first images,
+        which lack the longer paths, do not bias it.
+    incoming_terms
+        Carry the incoming terms ``I_1, I_2`` of THEORY.md section 5 with the radiance.
+    seed
+        Seeds the directions, grid shifts and eye jitter.
+    """
+
+    def __init__(self, kernel_scene: KernelScene, patches: int | Patches = DEFAULT_PATCHES,
+                 max_edge: float | None = None, lines: int = DEFAULT_LINES, eye_spp: int = DEFAULT_EYE_SPP,
+                 burn_in: int = DEFAULT_BURN_IN, incoming_terms: bool = False, seed: int = 0):
+        start = time.perf_counter()
+        self.kernel_scene = kernel_scene
+        self.lines = _positive_int("lines", lines)
+        self.eye_spp = _positive_int("eye_spp", eye_spp)
+        if isinstance(burn_in, bool) or int(burn_in) != burn_in or burn_in < 0:
+            raise ValueError(f"burn_in: expected a non-negative integer, got {burn_in!r}")
+        self.burn_in = int(burn_in)
+        if int(seed) != seed or not 0 <= seed < 2**63:
+            raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
+        self.seed = int(seed)
+        if isinstance(patches, Patches):
+            if max_edge is not None:
+                raise ValueError("max_edge: give it only when patches is a count")
+            self.patches = patches
+        elif max_edge is not None:
+            self.patches = subdivide(kernel_scene.mesh, max_edge=max_edge)
+        else:
+            self.patches = subdivide(kernel_scene.mesh, target_patches=_positive_int("patches", patches))
+        self.bundle = bundle_data(kernel_scene, self.patches)
+        self.eye = eye_samples(kernel_scene, self.bundle, self.eye_spp, self.seed)
+        self.n_channels = ALL_CHANNELS if incoming_terms else RADIANCE_CHANNELS
+        n_patches, n_vertices = self.patches.n_patches, self.patches.n_vertices
+        self.state = np.zeros((n_patches, 2, self.n_channels))
+        self.flux = np.zeros_like(self.state)
+        self.flux_chunks = np.zeros((N_CHUNKS,) + self.state.shape)
+        self.density = np.zeros((n_vertices, 2, self.n_channels))
+        cam = kernel_scene.camera
+        self.width, self.height = cam.width, cam.height
+        self._frame = np.zeros((self.width * self.height, 3))
+        self.total = np.zeros((self.height, self.width, 3))
+        self.iterations = 0  # iterations in the running average
+        self.steps = 0  # iterations run, burn-in included
+        self.lines_cast = 0
+        self.escaped_power = 0.0  # RGB power that left through the lines' ends, summed
+        self.direction, self.shift_x, self.shift_y = iteration_direction(self.seed, 0)
+        bundle_reflect(kernel_scene, self.bundle, self.flux, self.direction, self.direction, self.state)
+        self.setup_seconds = time.perf_counter() - start
+
+    @property
+    def image(self) -> np.ndarray:
+        """The running average of the eye images [H, W, 3] (zeros before any iteration)."""
+        return self.total / max(self.iterations, 1)
+
+    def _transfer(self) -> None:
+        """Steps 1-2: transfer the state along this iteration's lines; vertex densities."""
+        cast, escaped = bundle_transfer(self.kernel_scene.bvh, self.bundle, self.direction, self.lines,
+                                        self.shift_x, self.shift_y, self.state, self.flux_chunks)
+        sum_chunks(self.flux_chunks, self.flux)
+        vertex_density(self.bundle, self.flux, self.density)
+        self.lines_cast += int(cast)
+        self.escaped_power += float(escaped)
+
+    def _advance(self) -> None:
+        """Step 4: draw the next direction and reflect the received flux towards it."""
+        self.steps += 1
+        d_next, self.shift_x, self.shift_y = iteration_direction(self.seed, self.steps)
+        bundle_reflect(self.kernel_scene, self.bundle, self.flux, self.direction, d_next, self.state)
+        self.direction = d_next
+
+    def step(self) -> np.ndarray:
+        """Run one iteration and return its eye image [H, W, 3] (not added to the average)."""
+        self._transfer()
+        bundle_gather(self.kernel_scene, self.eye, self.eye_spp, self.density, self.direction, self._frame)
+        frame = self._frame.reshape(self.height, self.width, 3).copy()
+        self._advance()
+        return frame
+
+    def step_terms(self) -> tuple[np.ndarray, ...]:
+        """Run one iteration; per eye sample ``(radiance, w_eye, I_1, I_2)``, each [S, 3].
+
+        Needs ``incoming_terms=True``. Sample ``k`` of pixel ``i`` is row ``i * eye_spp + k``.
+        """
+        if self.n_channels != ALL_CHANNELS:
+            raise ValueError("step_terms: build the iteration with incoming_terms=True")
+        self._transfer()
+        n = len(self.eye.patch)
+        out = tuple(np.empty((n, 3)) for _ in range(4))
+        bundle_gather_terms(self.kernel_scene, self.eye, self.density, self.direction, *out)
+        self._advance()
+        return out
+
+    def run_burn_in(self) -> None:
+        """Run the burn-in iterations if they have not run yet."""
+        while self.steps < self.burn_in:
+            self._transfer()
+            self._advance()
+
+    def iterate(self, n: int = 1, film=None) -> int:
+        """Run ``n`` iterations into the running average (burn-in first); returns non-finite pixels.
+
+        With a :class:`renderer.film.Film`, each eye image is also added to it as one
+        sample per pixel. A non-finite pixel value is counted and added as zero.
+        """
+        self.run_burn_in()
+        bad = 0
+        for _ in range(int(n)):
+            frame = self.step()
+            finite = np.isfinite(frame)
+            if not finite.all():
+                bad += int((~finite.all(axis=2)).sum())
+                frame = np.where(finite.all(axis=2)[..., None], frame, 0.0)
+            self.total += frame
+            self.iterations += 1
+            if film is not None:
+                film.total += frame
+                film.total_sq += frame * frame
+                film.count += 1
+        return bad
