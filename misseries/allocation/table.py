@@ -40,6 +40,8 @@ class PathTable:
         ``"exact"``, ``"mixture"`` or ``"technique"``: how the paths were obtained.
     source_technique : int or None
         For ``source="technique"``, the index of the pilot technique.
+    lengths : array of int (M,), optional
+        Levels of each path (the core's ``PathBatch.length``); ``J`` for all by default.
     """
 
     contributions: np.ndarray
@@ -47,6 +49,7 @@ class PathTable:
     path_weight: np.ndarray
     source: str = "exact"
     source_technique: int | None = None
+    lengths: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         contributions = _as_float_array(self.contributions, "contributions", ndim=2)
@@ -80,6 +83,15 @@ class PathTable:
                 "prefix_pdf: a technique has positive path weight on a path whose prefix density "
                 "is zero at a level with a non-zero contribution"
             )
+        if self.lengths is None:
+            lengths = np.full(m, j, dtype=np.int64)
+        else:
+            lengths = np.asarray(self.lengths)
+            if lengths.shape != (m,) or lengths.dtype.kind not in "iu" or np.any(lengths < 0) or np.any(lengths > j):
+                raise ValueError(f"lengths: expected {m} integers in [0, {j}], got shape {lengths.shape}")
+            if np.any(contributions[np.arange(j)[None, :] >= lengths[:, None]] != 0):
+                raise ValueError("contributions: expected zeros beyond each path's length")
+        object.__setattr__(self, "lengths", lengths.astype(np.int64))
         object.__setattr__(self, "contributions", contributions)
         object.__setattr__(self, "prefix_pdf", prefix_pdf)
         object.__setattr__(self, "path_weight", path_weight)
@@ -115,7 +127,7 @@ class PathTable:
         return cls(integrand[:, None], pdf[:, :, None], path_weight, source, source_technique)
 
     @classmethod
-    def from_pilot(cls, contributions, prefix_pdf, path_pdf, pilot_counts):
+    def from_pilot(cls, contributions, prefix_pdf, path_pdf, pilot_counts, lengths=None):
         """Table of a pilot drawn from techniques with fixed counts.
 
         ``pilot_counts[k]`` paths were drawn from technique ``k`` (all paths stacked in
@@ -140,8 +152,8 @@ class PathTable:
         path_weight = path_pdf / (total * mixture_pdf)
         drawn_by = np.flatnonzero(counts)
         if drawn_by.size == 1:
-            return cls(contributions, prefix_pdf, path_weight, "technique", int(drawn_by[0]))
-        return cls(contributions, prefix_pdf, path_weight, "mixture")
+            return cls(contributions, prefix_pdf, path_weight, "technique", int(drawn_by[0]), lengths)
+        return cls(contributions, prefix_pdf, path_weight, "mixture", None, lengths)
 
 
 def _as_float_array(value, name: str, ndim: int) -> np.ndarray:

@@ -15,7 +15,9 @@ variances of independent estimates that share the counts (one per pixel, say).
 
 For scaled-factor weightings (eq. (A.5)) write ``Y_i = N_i^beta Z_i``; then
 ``V = sum_i N_i^(2 beta - 1) Var_i[Z_i]`` is defined at ``N_i = 0`` and the gradient is
-closed (eq. (A.6)). Other weightings get a central finite-difference gradient.
+closed (eq. (A.6)). Other weightings get a central finite-difference gradient; a
+weighting may give the per-path contributions itself (``path_contributions``), as the
+core's optimal weights must, whose contributions do not vanish where ``L_j = 0``.
 """
 
 from __future__ import annotations
@@ -101,8 +103,8 @@ class VarianceFunctional:
     def technique_variances(self, counts) -> np.ndarray:
         """``Var_i[Y_i]`` per technique (the variance of one path's contribution), ``0`` at ``N_i = 0``."""
         counts = self._check_counts(counts)
-        weights = np.asarray(self.weighting.weights(counts, self.table), dtype=np.float64)
-        return self._variance_per_technique(self._path_contributions(weights))
+        variances = self._variance_per_technique(self._contributions_at(counts))
+        return np.where(counts > 0, variances, 0.0)
 
     def _check_counts(self, counts) -> np.ndarray:
         counts = np.asarray(counts, dtype=np.float64)
@@ -143,19 +145,28 @@ class VarianceFunctional:
     # -- any other weighting: weights from the callable, numeric gradient ---------------
 
     def _general_value(self, counts: np.ndarray) -> float:
-        weights = np.asarray(self.weighting.weights(counts, self.table), dtype=np.float64)
-        expected = (self.technique_count, self.table.path_count, self.table.level_count)
-        if weights.shape != expected or not np.all(np.isfinite(weights)):
-            raise ValueError(f"weighting: expected finite weights of shape {expected}, got {weights.shape}")
-        drawable = (counts[:, None, None] > 0) & (self.table.prefix_pdf > 0)
-        coverage = np.where(drawable, weights, 0.0).sum(axis=0)
-        if np.any(self._nonzero & ~drawable.any(axis=0)):
-            raise UncoveredError("counts leave a non-zero contribution uncovered")
-        if np.any(self._nonzero & (np.abs(coverage - 1.0) > 1e-9)):
-            raise ValueError(f"weighting: {self.weighting.name} weights do not sum to one where the integrand is non-zero")
-        variances = self._variance_per_technique(self._path_contributions(weights))
+        variances = self._variance_per_technique(self._contributions_at(counts))
         positive = counts > 0
         return float(np.sum(variances[positive] / counts[positive]))
+
+    def _contributions_at(self, counts: np.ndarray) -> np.ndarray:
+        """``Y[i, m]``: path ``m``'s contribution had technique ``i`` drawn it (eq. (A.1))."""
+        drawable = (counts[:, None, None] > 0) & (self.table.prefix_pdf > 0)
+        if np.any(self._nonzero & ~drawable.any(axis=0)):
+            raise UncoveredError("counts leave a non-zero contribution uncovered")
+        n, m, j = self.technique_count, self.table.path_count, self.table.level_count
+        if hasattr(self.weighting, "path_contributions"):
+            contributions = np.asarray(self.weighting.path_contributions(counts, self.table), dtype=np.float64)
+            if contributions.shape != (n, m) or not np.all(np.isfinite(contributions)):
+                raise ValueError(f"weighting: expected finite path contributions of shape {(n, m)}")
+            return contributions
+        weights = np.asarray(self.weighting.weights(counts, self.table), dtype=np.float64)
+        if weights.shape != (n, m, j) or not np.all(np.isfinite(weights)):
+            raise ValueError(f"weighting: expected finite weights of shape {(n, m, j)}, got {weights.shape}")
+        coverage = np.where(drawable, weights, 0.0).sum(axis=0)
+        if np.any(self._nonzero & (np.abs(coverage - 1.0) > 1e-9)):
+            raise ValueError(f"weighting: {self.weighting.name} weights do not sum to one where the integrand is non-zero")
+        return self._path_contributions(weights)
 
     def _path_contributions(self, weights: np.ndarray) -> np.ndarray:
         pdf = self.table.prefix_pdf

@@ -38,6 +38,11 @@ class CountWeighting(Protocol):
     zero count must be zero, and at every level with a non-zero contribution the
     weights of the techniques that can produce it must sum to one (otherwise the
     combination is biased and the variance functional refuses it).
+
+    A weighting may also define ``path_contributions(counts, table)`` -> ``(n, M)``, the
+    whole per-path contribution ``Y_i(z_m)``; the functional then uses it instead of
+    ``weights`` (needed where contributions do not vanish with ``L_j``, as for optimal
+    weights).
     """
 
     name: str
@@ -132,7 +137,9 @@ class PrefixBalance(ScaledFactorWeighting):
 
     Terms below ``level`` keep per-term weights of the same power; the combination is
     unbiased at path level because the weight depends only on the first ``level`` levels.
-    ``level = 1`` is a weight per first hit (per pixel sample) in rendering.
+    As in the core's :class:`misseries.heuristics.Prefix`, only the techniques that can
+    reach term ``j`` (``P_kj > 0``) share its weight. ``level = 1`` is a weight per first
+    hit (per pixel sample) in rendering.
     """
 
     name = "prefix balance"
@@ -145,10 +152,8 @@ class PrefixBalance(ScaledFactorWeighting):
 
     def factor(self, table: PathTable) -> np.ndarray:
         pdf = table.prefix_pdf
-        cut = min(self.level, pdf.shape[2])
-        factor = pdf.copy()
-        factor[:, :, cut - 1 :] = pdf[:, :, cut - 1 : cut]
-        return factor**self.exponent
+        columns = np.minimum(np.arange(pdf.shape[2]), self.level - 1)
+        return np.where(pdf > 0, pdf[:, :, columns], 0.0) ** self.exponent
 
     def __repr__(self) -> str:
         return f"PrefixBalance(level={self.level}, beta={self.exponent:g})"
