@@ -111,6 +111,44 @@ def eye_samples(kernel_scene: KernelScene, bundle: BundleData, eye_spp: int, see
     return arrays
 
 
+class BatchMeans:
+    """Per-pixel batch means of a stream of correlated images.
+
+    Successive iterations share their state, so their images are correlated and the plain
+    sample variance understates the error of the average. Means of batches of ``batch``
+    consecutive images are nearly independent once a batch is long against the chain's
+    memory (a few bounces), and their spread gives the variance of the overall mean.
+    """
+
+    def __init__(self, shape: tuple[int, ...], batch: int = 16):
+        self.batch = _positive_int("batch", batch)
+        self.current = np.zeros(shape)
+        self.in_current = 0
+        self.sum = np.zeros(shape)
+        self.sum_sq = np.zeros(shape)
+        self.n_batches = 0
+
+    def add(self, image: np.ndarray) -> None:
+        """Add one image; a batch closes every ``batch`` images."""
+        self.current += image
+        self.in_current += 1
+        if self.in_current == self.batch:
+            mean = self.current / self.batch
+            self.sum += mean
+            self.sum_sq += mean * mean
+            self.n_batches += 1
+            self.current[...] = 0.0
+            self.in_current = 0
+
+    def variance_of_mean(self) -> np.ndarray:
+        """Variance of the mean of all closed batches (zeros below two batches)."""
+        n = self.n_batches
+        if n < 2:
+            return np.zeros_like(self.sum)
+        mean = self.sum / n
+        return np.maximum(self.sum_sq / n - mean * mean, 0.0) / (n - 1)
+
+
 class RayBundleIteration:
     """Ray-bundle stochastic iteration on one scene.
 
@@ -169,6 +207,7 @@ class RayBundleIteration:
         self.width, self.height = cam.width, cam.height
         self._frame = np.zeros((self.width * self.height, 3))
         self.total = np.zeros((self.height, self.width, 3))
+        self.batches = BatchMeans(self.total.shape)
         self.iterations = 0  # iterations in the running average
         self.steps = 0  # iterations run, burn-in included
         self.lines_cast = 0
@@ -181,6 +220,10 @@ class RayBundleIteration:
     def image(self) -> np.ndarray:
         """The running average of the eye images [H, W, 3] (zeros before any iteration)."""
         return self.total / max(self.iterations, 1)
+
+    def variance(self) -> np.ndarray:
+        """Variance of each pixel of :attr:`image` from batch means (see :class:`BatchMeans`)."""
+        return self.batches.variance_of_mean()
 
     def _transfer(self) -> None:
         """Steps 1-2: transfer the state along this iteration's lines; vertex densities."""
@@ -241,6 +284,7 @@ class RayBundleIteration:
                 bad += int((~finite.all(axis=2)).sum())
                 frame = np.where(finite.all(axis=2)[..., None], frame, 0.0)
             self.total += frame
+            self.batches.add(frame)
             self.iterations += 1
             if film is not None:
                 film.total += frame

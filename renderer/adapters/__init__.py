@@ -1,0 +1,1 @@
+"""Bridges between the renderer's techniques and the misseries core, one module per technique."""

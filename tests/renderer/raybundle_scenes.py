@@ -1,0 +1,58 @@
+"""Hand-made scenes of the ray-bundle tests: boxes of quads, the known-answer enclosure."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from renderer.scene.model import DIFFUSE, Camera, Emitters, Materials, Mesh, Scene
+
+ALBEDO = np.array([0.2, 0.3, 0.4])
+LE = np.array([1.0, 0.5, 0.25])
+
+
+def box_quads(half, inward):
+    """Six quads of an axis-aligned box [-half, half]^3, normals inward or outward."""
+    quads = []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            u, v = (axis + 1) % 3, (axis + 2) % 3
+            corners = []
+            for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                p = np.zeros(3)
+                p[axis], p[u], p[v] = sign * half, a * half, b * half
+                corners.append(p)
+            outward = sign > 0
+            if outward == inward:
+                corners = corners[::-1]
+            quads.append(np.array(corners))
+    return quads
+
+
+def scene_of_quads(quad_groups, emitting, size=24):
+    """A scene of quads; ``emitting[g]`` says whether group g emits LE. One diffuse material."""
+    positions, normals, triangles, emitter, shape = [], [], [], [], []
+    for g, quads in enumerate(quad_groups):
+        for q in quads:
+            base = len(positions)
+            n = np.cross(q[1] - q[0], q[2] - q[0])
+            positions += list(q)
+            normals += [n / np.linalg.norm(n)] * 4
+            triangles += [[base, base + 1, base + 2], [base, base + 2, base + 3]]
+            emitter += [0 if emitting[g] else -1] * 2
+            shape += [g] * 2
+    t = len(triangles)
+    mesh = Mesh(np.array(positions, float), np.array(normals, float), np.array(triangles, np.int32),
+                np.zeros(t, np.int32), np.array(emitter, np.int32), np.array(shape, np.int32))
+    materials = Materials(np.array([DIFFUSE], np.int32), ALBEDO[None].copy(), np.zeros(1), np.zeros(1),
+                          -np.ones((1, 2), np.int32), np.zeros(1, np.int32))
+    camera = Camera(np.array([0.1, 0.2, 0.3]), np.array([-1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, -1.0]),
+                    math.radians(70.0), size, size, 0.01)
+    return Scene(mesh, materials, Emitters(LE[None].copy()), camera, -1, 5, "enclosure", ("white",),
+                 tuple(f"shape{g}" for g in range(len(quad_groups))))
+
+
+def enclosure():
+    """Closed box with inward normals, every face emitting: radiance LE / (1 - ALBEDO) everywhere."""
+    return scene_of_quads([box_quads(1.0, inward=True)], [True])

@@ -1,0 +1,163 @@
+"""Ray-bundle stochastic iteration: per-line power conservation, the known-answer enclosure,
+reproducibility and thread-count independence."""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import pytest
+
+from renderer.kernels.data import prepare_scene
+from renderer.kernels.raybundle import N_CHUNKS, bundle_reflect, bundle_transfer, transfer_line
+from renderer.raybundle import RayBundleIteration, iteration_direction
+from tests.renderer.raybundle_scenes import ALBEDO, LE, box_quads, enclosure, scene_of_quads
+
+def test_transfer_line_conserves_power_on_any_list_of_hits():
+    rng = np.random.default_rng(3)
+    for n_hits in (0, 1, 2, 5, 9):
+        n_patches = 7
+        state = rng.random((n_patches, 2, 3))
+        flux = np.zeros_like(state)
+        hit_patch = rng.integers(0, n_patches, n_hits)
+        hit_side = rng.integers(0, 2, n_hits)
+        weight = 0.37
+        escaped = transfer_line(n_hits, hit_patch, hit_side, state, flux, weight)
+        # every hit sends its state both ways along the line: from the side facing +d
+        # forwards and from the other side backwards; all of it lands or escapes
+        sent = weight * sum(state[p, s].sum() + state[p, 1 - s].sum() for p, s in zip(hit_patch, hit_side))
+        assert flux.sum() + escaped == pytest.approx(sent, rel=1e-12)
+
+
+def test_transfer_line_couples_the_facing_sides():
+    state = np.zeros((2, 2, 3))
+    state[0, 0] = (1.0, 2.0, 3.0)  # front of patch 0 faces +d
+    state[1, 1] = (5.0, 6.0, 7.0)  # back of patch 1 faces -d (its front faces +d too)
+    flux = np.zeros_like(state)
+    escaped = transfer_line(2, np.array([0, 1]), np.array([0, 0]), state, flux, 2.0)
+    np.testing.assert_allclose(flux[1, 1], [2.0, 4.0, 6.0])
+    np.testing.assert_allclose(flux[0, 0], [10.0, 12.0, 14.0])
+    assert flux[0, 1].sum() == flux[1, 0].sum() == 0.0
+    assert escaped == 0.0  # patch 0's back and patch 1's front are dark
+
+
+def test_every_line_conserves_power_in_a_closed_scene():
+    # a closed room with a box inside: lines cross 2 or 4 surfaces, the box's inside is the
+    # back of one-sided faces; nothing may escape, and the received power is what was sent
+    scene = scene_of_quads([box_quads(1.0, inward=True), box_quads(0.4, inward=False)], [True, False])
+    kernel_scene, _ = prepare_scene(scene)
+    engine = RayBundleIteration(kernel_scene, patches=600, lines=64, eye_spp=1, burn_in=0)
+    rng = np.random.default_rng(5)
+    engine.state[:, 0] = rng.random((engine.patches.n_patches, 3))  # one-sided: backs stay dark
+    engine.state[:, 1] = 0.0
+    for iteration in range(5):
+        d, sx, sy = iteration_direction(7, iteration)
+        flux_chunks = np.zeros((N_CHUNKS,) + engine.state.shape)
+        cast, escaped = bundle_transfer(kernel_scene.bvh, engine.bundle, d, engine.lines, sx, sy, engine.state,
+                                        flux_chunks)
+        assert cast > 0
+        assert escaped == 0.0
+        # the box's inner (back) sides receive from each other's dark backs only
+        box = engine.patches.tri_patch_offset[12]
+        assert flux_chunks[:, box:, 1].sum() == 0.0
+        received = flux_chunks.sum()
+        # power sent into lines: per patch, state * (lines through it) * spacing^2; count the
+        # lines through each front side by transferring a unit state instead
+        unit = np.zeros_like(engine.state)
+        unit[:, 0] = 1.0
+        counted = np.zeros_like(flux_chunks)
+        bundle_transfer(kernel_scene.bvh, engine.bundle, d, engine.lines, sx, sy, unit, counted)
+        spacing2 = (2.0 * engine.bundle.radius / engine.lines) ** 2
+        # a unit front state reaches exactly the sides facing a front: in this scene every
+        # front faces a front, so the partner's count equals the sender's
+        sent = (engine.state[:, 0, :] * counted.sum(axis=0)[:, 0, :]).sum()
+        assert received == pytest.approx(sent, rel=1e-12)
+        assert counted.sum() / spacing2 == pytest.approx(round(counted.sum() / spacing2), abs=1e-6)
+
+
+def test_reflection_of_a_uniform_field_scales_with_the_projected_area():
+    kernel_scene, _ = prepare_scene(enclosure())
+    engine = RayBundleIteration(kernel_scene, patches=1200, lines=128, eye_spp=1, burn_in=0)
+    expected = LE / (1.0 - ALBEDO)
+    engine.state[:, 0] = expected
+    d, sx, sy = iteration_direction(11, 0)
+    flux_chunks = np.zeros((N_CHUNKS,) + engine.state.shape)
+    bundle_transfer(kernel_scene.bvh, engine.bundle, d, engine.lines, sx, sy, engine.state, flux_chunks)
+    flux = flux_chunks.sum(axis=0)
+    next_state = np.zeros_like(engine.state)
+    bundle_reflect(kernel_scene, engine.bundle, flux, d, iteration_direction(11, 1)[0], next_state)
+    # diffuse: L_out = Le + 2 albedo flux / area. Summed over the patches, the lines' two ends
+    # see twice the box's projected area 4 |d|_1 out of its area 24, so the area-weighted
+    # mean is Le + albedo L (2/3) |d|_1 (= Le + albedo L = L on average over directions);
+    # the grid measures the projected area to about (perimeter x spacing) / area ~ 1%
+    area = engine.patches.patch_area[:, None]
+    mean = (next_state[:, 0] * area).sum(axis=0) / area.sum()
+    np.testing.assert_allclose(mean, LE + ALBEDO * expected * (2.0 / 3.0) * np.abs(d).sum(), rtol=0.01)
+    assert np.all(next_state[:, 1] == 0.0)
+
+
+@pytest.fixture
+def one_thread():
+    """Tiny workloads run faster on one thread (no fork-join per kernel); results do not change."""
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(before)
+
+
+def test_enclosure_converges_to_the_known_answer(one_thread):
+    scene = enclosure()
+    scene = scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0)))
+    kernel_scene, _ = prepare_scene(scene)
+    engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=48, seed=1)
+    batch, n_batches = 200, 80
+    means = []
+    for _ in range(n_batches):
+        before = engine.total.mean(axis=(0, 1))
+        engine.iterate(batch)
+        means.append((engine.total.mean(axis=(0, 1)) - before) / batch)
+    means = np.array(means)
+    expected = LE / (1.0 - ALBEDO)
+    stderr = means.std(axis=0, ddof=1) / math.sqrt(n_batches)
+    # Batches of 200 iterations are long against the chain's memory (ALBEDO^k), so their
+    # means are nearly independent. The standard error must be below 0.1% for the 0.5%
+    # tolerance to be over 5 standard errors: a correct iteration then fails with
+    # probability below 1e-6. The burn-in leaves a bias of ALBEDO^48 / (1 - ALBEDO) < 1e-18.
+    assert np.all(stderr < 0.001 * expected)
+    np.testing.assert_allclose(engine.image.mean(axis=(0, 1)), expected, rtol=0.005)
+    assert np.isfinite(engine.image).all()
+
+
+def test_image_does_not_depend_on_the_thread_count():
+    kernel_scene, _ = prepare_scene(scene_of_quads([box_quads(1.0, inward=True), box_quads(0.4, inward=False)],
+                                           [True, False]))
+    before = numba.get_num_threads()
+    images = []
+    try:
+        for threads in (1, 2):
+            numba.set_num_threads(threads)
+            engine = RayBundleIteration(kernel_scene, patches=800, lines=64, eye_spp=2, burn_in=3, seed=9)
+            engine.iterate(4)
+            images.append(engine.image)
+    finally:
+        numba.set_num_threads(before)
+    assert np.array_equal(images[0], images[1])
+
+
+def test_runs_are_reproducible_and_seeds_differ():
+    kernel_scene, _ = prepare_scene(enclosure())
+    images = []
+    for seed in (3, 3, 4):
+        engine = RayBundleIteration(kernel_scene, patches=300, lines=32, eye_spp=2, burn_in=2, seed=seed)
+        engine.iterate(3)
+        images.append(engine.image)
+    assert np.array_equal(images[0], images[1])
+    assert not np.array_equal(images[0], images[2])
+
+
+def test_bad_options_name_the_parameter():
+    kernel_scene, _ = prepare_scene(enclosure())
+    for name, value in (("lines", 0), ("eye_spp", 1.5), ("burn_in", -1), ("patches", 3)):
+        with pytest.raises(ValueError, match=name):
+            RayBundleIteration(kernel_scene, **{name: value})

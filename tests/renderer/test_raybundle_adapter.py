@@ -1,0 +1,104 @@
+"""The ray-bundle adapter: the core's technique contract, the seed weights, the incoming terms."""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import pytest
+
+from misseries.testing.contract import TechniqueContract
+from renderer.adapters.raybundle import BDPT, RAY_BUNDLE, RayBundleAdapter, RayBundleDirections, seed_weights
+from renderer.kernels.data import prepare_scene
+from renderer.raybundle import RayBundleIteration
+from tests.renderer.raybundle_scenes import ALBEDO, LE, enclosure
+
+
+class TestRayBundleDirections(TechniqueContract):
+    def make_technique(self):
+        return RayBundleDirections(3)
+
+    def make_other(self):
+        return RayBundleDirections(5)
+
+
+def test_prefix_density_is_a_power_of_one_over_two_pi():
+    technique = RayBundleDirections(4)
+    batch = technique.sample(100, 1)
+    pdf = technique.prefix_pdf(batch)
+    np.testing.assert_allclose(pdf, (2.0 * math.pi) ** -np.arange(1.0, 5.0)[None, :].repeat(100, 0), rtol=1e-14)
+    below = batch.points.copy()
+    below[:, 1, 2] *= -1.0  # level 2 points into the surface: no ray bundle goes there
+    pdf = technique.prefix_pdf(type(batch)(below, batch.length))
+    assert np.all(pdf[:, 1:] == 0.0) and np.all(pdf[:, 0] > 0.0)
+
+
+def test_seed_weights_are_the_seeds_formula():
+    rng = np.random.default_rng(2)
+    n = 50
+    w_eye, i1, i2 = rng.random((n, 3)), rng.random((n, 3)) * 3.0, rng.random((n, 3)) * 40.0
+    counts = (3.0, 200.0)
+    weights = seed_weights(counts, w_eye, i1, i2)
+    w = w_eye.mean(axis=1)
+    v1 = counts[0] / (w * i1.mean(axis=1))  # the seed's v_1 = N_1 / (w(omega_eye, omega_1) I_1)
+    v2 = counts[1] / (2.0 * math.pi * w * w * i2.mean(axis=1))  # v_2 = N_2 / (2 pi w^2 I_2)
+    np.testing.assert_allclose(weights[BDPT], v1 / (v1 + v2), rtol=1e-12)
+    np.testing.assert_allclose(weights[RAY_BUNDLE], v2 / (v1 + v2), rtol=1e-12)
+
+
+def test_seed_weights_without_light_fall_back_to_the_count_shares():
+    zero = np.zeros((4, 3))
+    weights = seed_weights((1.0, 3.0), zero, zero, zero)
+    np.testing.assert_allclose(weights[RAY_BUNDLE], 0.75)
+    np.testing.assert_allclose(weights.sum(axis=0), 1.0)
+
+
+def test_incoming_terms_leave_the_radiance_unchanged():
+    kernel_scene, _ = prepare_scene(enclosure())
+    plain = RayBundleIteration(kernel_scene, patches=300, lines=32, eye_spp=2, burn_in=2, seed=5)
+    adapter = RayBundleAdapter(kernel_scene, patches=300, lines=32, eye_spp=2, burn_in=2, seed=5)
+    plain.iterate(6)
+    adapter.iterate(6)
+    np.testing.assert_allclose(adapter.image, plain.image, rtol=1e-12)
+    assert np.all((adapter.weight_image >= 0.0) & (adapter.weight_image <= 1.0))
+
+
+def test_incoming_terms_in_the_enclosure_match_their_expectation():
+    # A uniform diffuse enclosure: per bounce E[w I_1] = (albedo / 2pi) I_1 and
+    # E[2pi w^2 I_2] = (2 albedo^2 / 3pi) I_2 over the uniform hemisphere, so the terms that
+    # arrive at the eye are I_1 = Le^2 / (1 - albedo / 2pi), I_2 = 2pi Le^2 / (1 - 2 albedo^2 / 3pi).
+    scene = enclosure()
+    scene = scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0)))
+    kernel_scene, _ = prepare_scene(scene)
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=48, incoming_terms=True,
+                                    seed=3)
+        engine.run_burn_in()
+        batch, n_batches = 100, 120
+        means = []
+        for _ in range(n_batches):
+            total = np.zeros((2, 3))
+            for _ in range(batch):
+                _, _, i1, i2 = engine.step_terms()
+                total += [i1.mean(axis=0), i2.mean(axis=0)]
+            means.append(total / batch)
+    finally:
+        numba.set_num_threads(before)
+    means = np.array(means)
+    expected = np.stack([LE**2 / (1.0 - ALBEDO / (2.0 * math.pi)),
+                         2.0 * math.pi * LE**2 / (1.0 - 2.0 * ALBEDO**2 / (3.0 * math.pi))])
+    stderr = means.std(axis=0, ddof=1) / math.sqrt(n_batches)
+    # 1.5% is over 5 standard errors (checked): a correct kernel fails with probability < 1e-6
+    assert np.all(stderr < 0.003 * expected)
+    np.testing.assert_allclose(means.mean(axis=0), expected, rtol=0.015)
+
+
+def test_bad_counts_are_refused():
+    kernel_scene, _ = prepare_scene(enclosure())
+    with pytest.raises(ValueError, match="counts"):
+        RayBundleAdapter(kernel_scene, counts=(0.0, 0.0), patches=300, lines=8)
+    with pytest.raises(ValueError, match="depth"):
+        RayBundleDirections(0)
