@@ -3,6 +3,7 @@
 * :func:`exact_table`: the exact engine's enumeration (:class:`misseries.exact.ExactProblem`)
   as a :class:`PathTable`; its variance functional equals the engine's variance for any ``N``.
 * :func:`pilot_table`: a pilot drawn from the core's techniques, reweighted to each of them.
+* :class:`SeriesSource`: two-phase estimation of a core series with the core's estimator.
 * :func:`allocation_weighting`: the counterpart of a core weighting for the variance
   functional: the closed-form scaled-factor weighting where one exists (balance, power
   with ``beta >= 1``, the seed's path-level heuristic, prefix weights), else
@@ -11,8 +12,12 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
+from misseries.allocation.costs import Costs
+from misseries.allocation.result import MainRun
 from misseries.allocation.table import PathTable
 from misseries.allocation.weightings import (
     PathLevelBalance,
@@ -21,10 +26,11 @@ from misseries.allocation.weightings import (
     PrefixBalance,
     ScaledFactorWeighting,
 )
+from misseries.estimator import MultiSampleEstimator, per_sample_estimates
 from misseries.heuristics import Balance, PerTerm, Power, Prefix, SeedPathLevel, contributions
 from misseries.paths import concatenate
 from misseries.rng import as_generator
-from misseries.technique import path_probabilities, prefix_pdfs
+from misseries.technique import check_compatible, path_probabilities, prefix_pdfs
 
 
 def exact_table(problem) -> PathTable:
@@ -46,18 +52,30 @@ def pilot_table(series, techniques, pilot_counts, seed=None) -> PathTable:
     (docs/allocation.md, eq. (A.4)). Techniques with different delta levels cannot share
     one table (their densities are with respect to different measures).
     """
+    counts = _pilot_counts(techniques, pilot_counts)
+    rng = as_generator(seed)
+    batches = [t.sample(int(c), rng) for t, c in zip(techniques, counts) if c > 0]
+    return tabulate(series, techniques, batches, counts)
+
+
+def tabulate(series, techniques, batches, pilot_counts) -> PathTable:
+    """The table of pilot ``batches`` (one per technique with a positive pilot count, in order)."""
+    counts = _pilot_counts(techniques, pilot_counts)
+    batch = concatenate(batches)
+    terms = series.terms(batch)
+    pdfs = prefix_pdfs(techniques, batch)
+    path_pdf = path_probabilities(techniques, batch, pdfs)
+    return PathTable.from_pilot(terms, pdfs, path_pdf, counts, lengths=batch.length)
+
+
+def _pilot_counts(techniques, pilot_counts) -> np.ndarray:
     techniques = list(techniques)
     counts = np.asarray(pilot_counts, dtype=np.int64)
     if counts.shape != (len(techniques),):
         raise ValueError(f"pilot_counts: expected {len(techniques)} counts, one per technique, got {pilot_counts}")
     if len({frozenset(t.delta_levels) for t in techniques}) != 1:
         raise ValueError("techniques: a pilot table needs techniques that declare the same delta levels")
-    rng = as_generator(seed)
-    batch = concatenate([t.sample(int(c), rng) for t, c in zip(techniques, counts) if c > 0])
-    terms = series.terms(batch)
-    pdfs = prefix_pdfs(techniques, batch)
-    path_pdf = path_probabilities(techniques, batch, pdfs)
-    return PathTable.from_pilot(terms, pdfs, path_pdf, counts, lengths=batch.length)
+    return counts
 
 
 class CoreWeighting:
@@ -119,3 +137,83 @@ def _scaled_exponent(heuristic) -> float | None:
     if type(heuristic) is Power and heuristic.param >= 1.0:
         return float(heuristic.param)
     return None
+
+
+class SeriesSource:
+    """Two-phase estimation of a core series (:class:`~misseries.allocation.two_phase.TwoPhaseSource`).
+
+    The main run is the core's :class:`~misseries.estimator.MultiSampleEstimator` over the
+    techniques with a positive count (a technique with count zero has weight zero under
+    every core heuristic, so leaving it out is the same estimator). Costs are measured
+    during the pilot (:meth:`timed_pilot`): each technique's pilot paths are drawn and
+    estimated by the estimator's own per-sample code, and that time per path is the cost.
+    """
+
+    def __init__(self, series, techniques, weighting, names=None, batch_size: int = 1 << 15) -> None:
+        check_compatible(series, techniques)
+        self.series = series
+        self.techniques = list(techniques)
+        self.core_weighting = weighting
+        self.weighting = allocation_weighting(weighting)
+        if names is None:
+            names = tuple(f"{i}: {type(t).__name__}" for i, t in enumerate(self.techniques))
+        if len(names) != len(self.techniques):
+            raise ValueError(f"names: expected {len(self.techniques)} names, one per technique, got {len(names)}")
+        self.technique_names = tuple(names)
+        self.batch_size = int(batch_size)
+        self._timing_runs = 0
+        self._warm = set()
+
+    def pilot(self, pilot_counts, seed) -> PathTable:
+        return pilot_table(self.series, self.techniques, pilot_counts, seed)
+
+    def timed_pilot(self, pilot_counts, seed) -> tuple[PathTable, Costs]:
+        """The pilot table and the seconds per sample of each technique, timed on the pilot itself.
+
+        A technique without pilot paths (a pilot from one technique) is timed on as many
+        paths of its own as the pilot has per technique.
+        """
+        counts = _pilot_counts(self.techniques, pilot_counts)
+        rng = as_generator(seed)
+        unit_counts = np.ones(len(self.techniques))
+        batches, seconds = [], np.zeros(len(self.techniques))
+        for k, count in enumerate(counts):
+            self._warm_up(k)
+            if count == 0:
+                spare = max(int(counts.sum()) // len(self.techniques), 64)
+                started = time.perf_counter()
+                self.run_samples(k, spare)
+                seconds[k] = (time.perf_counter() - started) / spare
+                continue
+            started = time.perf_counter()
+            batch = self.techniques[k].sample(int(count), rng)
+            per_sample_estimates(self.series, self.techniques, self.core_weighting, unit_counts, batch, k)
+            seconds[k] = (time.perf_counter() - started) / count
+            batches.append(batch)
+        table = tabulate(self.series, self.techniques, batches, counts)
+        return table, Costs(seconds, unit="seconds", source="pilot")
+
+    def run_samples(self, technique: int, count: int) -> None:
+        """``count`` samples of one technique through the estimator's batches."""
+        counts = np.ones(len(self.techniques), dtype=np.int64)
+        counts[technique] = count
+        estimator = MultiSampleEstimator(self.series, self.techniques, self.core_weighting, counts, self.batch_size)
+        batches = [(i, b, size) for i, b, size in estimator.batches() if i == technique]
+        estimator.accumulate(self._timing_runs, batches)
+        self._timing_runs += 1
+
+    def main_run(self, counts, seed) -> MainRun:
+        counts = np.asarray(counts, dtype=np.int64)
+        used = np.flatnonzero(counts > 0)
+        started = time.perf_counter()
+        estimator = MultiSampleEstimator(
+            self.series, [self.techniques[i] for i in used], self.core_weighting, counts[used], self.batch_size
+        )
+        estimate = estimator.run(seed)
+        return MainRun(estimate.value, estimate.variance, time.perf_counter() - started)
+
+    def _warm_up(self, technique: int) -> None:
+        """One small run first, so that compilation and first-call costs stay out of the timing."""
+        if technique not in self._warm:
+            self.run_samples(technique, 16)
+            self._warm.add(technique)

@@ -16,15 +16,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-COST_SOURCES = ("given", "measured", "unit")
+COST_SOURCES = ("given", "measured", "pilot", "unit")
 
 
 @dataclass(frozen=True)
 class Costs:
     """Cost of one sample per technique, with its unit and where it came from.
 
-    ``per_sample[i]`` is in ``unit`` (``"seconds"`` for measured costs); ``spread[i]``
-    is the relative spread (max - min) / median of the timed repeats, zero when given.
+    ``per_sample[i]`` is in ``unit`` (``"seconds"`` for measured costs). ``source`` is
+    ``"given"``, ``"unit"`` (one per sample), ``"measured"`` (:func:`measure_costs`) or
+    ``"pilot"`` (timed on the pilot's own paths). ``spread[i]`` is the relative spread
+    (max - min) / median of the timed repeats, zero otherwise.
     """
 
     per_sample: np.ndarray
@@ -63,7 +65,7 @@ class Costs:
 def measure_costs(
     run_samples: Callable[[int, int], object],
     technique_count: int,
-    min_seconds: float = 0.02,
+    min_seconds: float = 0.05,
     repeats: int = 5,
     first_batch: int = 64,
     max_batch: int = 1 << 24,

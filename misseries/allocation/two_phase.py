@@ -3,7 +3,8 @@
 Calling protocol (docs/allocation.md):
 
 1. Costs: given, one per sample (budget in samples), or measured on the main run's own
-   code path (:func:`~misseries.allocation.costs.measure_costs`).
+   code path: during the pilot when the source offers ``timed_pilot``, else by
+   :func:`~misseries.allocation.costs.measure_costs`.
 2. Pilot: ``pilot_size`` paths, split evenly between all techniques (the default, a
    mixture pilot) or all from one technique as in the seed; they become a
    :class:`~misseries.allocation.table.PathTable` reweighted to every technique.
@@ -31,6 +32,7 @@ from misseries.allocation.solvers import AllocationProblem, round_counts, solve
 from misseries.allocation.table import PathTable
 from misseries.allocation.variance import VarianceFunctional
 from misseries.allocation.weightings import CountWeighting
+from misseries.rng import as_seed_sequence
 
 BUDGET_UNITS = ("samples", "seconds", "cost units")
 
@@ -45,6 +47,8 @@ class TwoPhaseSource(Protocol):
       and return them as a :class:`PathTable` (e.g. with :meth:`PathTable.from_pilot`).
     * ``run_samples(technique, count)``: run ``count`` samples of one technique on the
       main run's code path (only timed, for measured costs).
+    * optionally ``timed_pilot(pilot_counts, seed)`` -> ``(PathTable, Costs)``: the pilot
+      with the costs timed on it; used for a budget in seconds when no costs are given.
     * ``main_run(counts, seed)``: the combination with integer ``counts`` (zeros mean the
       technique is left out) as a :class:`MainRun`.
     """
@@ -116,11 +120,15 @@ def two_phase(
     started = time.perf_counter()
     names = tuple(source.technique_names)
     n = len(names)
-    costs = _costs_for(source, budget, costs, n)
-    pilot_seed, main_seed = np.random.SeedSequence(seed).spawn(2)
+    pilot_seed, main_seed = as_seed_sequence(seed).spawn(2)
     per_technique = pilot_counts(n, pilot_size, pilot)
-    pilot_started = time.perf_counter()
-    table = source.pilot(per_technique, pilot_seed)
+    if costs is None and budget.unit == "seconds" and hasattr(source, "timed_pilot"):
+        pilot_started = time.perf_counter()
+        table, costs = source.timed_pilot(per_technique, pilot_seed)
+    else:
+        costs = _costs_for(source, budget, costs, n)
+        pilot_started = time.perf_counter()
+        table = source.pilot(per_technique, pilot_seed)
     pilot_seconds = time.perf_counter() - pilot_started
     functional = VarianceFunctional(table, source.weighting)
     remaining = _remaining_budget(budget, costs, per_technique, time.perf_counter() - started)

@@ -10,8 +10,9 @@ where ``Var_i`` is the variance under technique ``i``. For one integral and the 
 heuristic this is THEORY.md's corrected formula (eq. (A.2)); the seed's printed eq. (3)
 carries a spurious factor ``n``. The expectations come from a :class:`PathTable`:
 exactly, when the table enumerates a discrete problem, or empirically, when it holds a
-pilot reweighted to each technique (eq. (A.4)). A table with ``groups`` sums the
-variances of independent estimates that share the counts (one per pixel, say).
+pilot reweighted to each technique (eq. (A.4), self-normalised per technique). A table
+with ``groups`` sums the variances of independent estimates that share the counts (one
+per pixel, say).
 
 For scaled-factor weightings (eq. (A.5)) write ``Y_i = N_i^beta Z_i``; then
 ``V = sum_i N_i^(2 beta - 1) Var_i[Z_i]`` is defined at ``N_i = 0`` and the gradient is
@@ -192,22 +193,23 @@ class VarianceFunctional:
         return gradient
 
     def _covariance(self, weight: np.ndarray, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """Per technique, the sum over groups of ``E[X Y] - E[X] E[Y]`` under the table's weights.
+        """Per technique, the sum over groups of the covariance of ``left`` and ``right``.
 
-        Computed as the centred sum plus ``mean_x mean_y (sum a - 1)``, which equals the
-        raw moments exactly and keeps the exact case free of cancellation.
+        The table's weights are normalised per technique and group (eq. (A.4)): exact
+        tables already sum to one; for a pilot the self-normalised estimate is never
+        negative, unlike ``E[X^2] - E[X]^2`` from two independent estimates. The centred
+        sum keeps the exact case free of cancellation.
         """
         groups = self._groups
         n = weight.shape[0]
-        total = np.empty(n)
+        total = np.zeros(n)
         for i in range(n):
             mass = np.bincount(groups, weight[i], self._group_count)
-            mean_left = np.bincount(groups, weight[i] * left[i], self._group_count)
-            mean_right = np.bincount(groups, weight[i] * right[i], self._group_count)
-            centred = np.bincount(
-                groups,
-                weight[i] * (left[i] - mean_left[groups]) * (right[i] - mean_right[groups]),
-                self._group_count,
-            )
-            total[i] = np.sum(centred + mean_left * mean_right * (mass - 1.0))
+            seen = mass > 0
+            scale = np.where(seen, 1.0 / np.where(seen, mass, 1.0), 0.0)[groups]
+            normalised = weight[i] * scale
+            mean_left = np.bincount(groups, normalised * left[i], self._group_count)
+            mean_right = np.bincount(groups, normalised * right[i], self._group_count)
+            centred = normalised * (left[i] - mean_left[groups]) * (right[i] - mean_right[groups])
+            total[i] = centred.sum()
         return total

@@ -87,12 +87,11 @@ def test_budget_and_pilot_input_is_checked():
 def test_prediction_is_within_15_percent_of_repeated_main_runs():
     """The mixture pilot's V(N) at the allocated N against the variance of 8000 main runs.
 
-    Pilot size needed: over 300 pilots of 2000 paths (other seeds) the prediction divided by
-    the true variance had standard deviation 0.030 and 99.9 % of them lay within 10 %;
-    1000 paths give 0.048 and 18 %. This test uses 8000 paths (standard deviation 0.015)
-    and 8000 main runs (relative standard deviation of their sample variance
-    sqrt(2 / 7999) = 0.016): 15 % is 6.8 combined standard deviations, a false-failure
-    probability below 1e-10.
+    Pilot size needed: over 300 pilots (other seeds) the prediction divided by the true
+    variance had standard deviation 0.036 with 1000 paths (99.8 % within 10 %) and 0.024
+    with 2000. This test uses 8000 paths (0.011) and 8000 main runs (relative standard
+    deviation of their sample variance sqrt(2 / 7999) = 0.016): 15 % is 7.6 combined
+    standard deviations, a false-failure probability below 1e-12.
     """
     source = PeakSource()
     result = two_phase(source, Budget.samples(9000), pilot_size=8000, seed=12)
