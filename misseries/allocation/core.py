@@ -26,7 +26,6 @@ from misseries.allocation.weightings import (
     PrefixBalance,
     ScaledFactorWeighting,
 )
-from misseries.estimator import MultiSampleEstimator, per_sample_estimates
 from misseries.heuristics import Balance, PerTerm, Power, Prefix, SeedPathLevel, contributions
 from misseries.paths import concatenate
 from misseries.rng import as_generator
@@ -173,6 +172,8 @@ class SeriesSource:
         A technique without pilot paths (a pilot from one technique) is timed on as many
         paths of its own as the pilot has per technique.
         """
+        from misseries.estimator import per_sample_estimates
+
         counts = _pilot_counts(self.techniques, pilot_counts)
         rng = as_generator(seed)
         unit_counts = np.ones(len(self.techniques))
@@ -195,6 +196,8 @@ class SeriesSource:
 
     def run_samples(self, technique: int, count: int) -> None:
         """``count`` samples of one technique through the estimator's batches."""
+        from misseries.estimator import MultiSampleEstimator
+
         counts = np.ones(len(self.techniques), dtype=np.int64)
         counts[technique] = count
         estimator = MultiSampleEstimator(self.series, self.techniques, self.core_weighting, counts, self.batch_size)
@@ -203,6 +206,8 @@ class SeriesSource:
         self._timing_runs += 1
 
     def main_run(self, counts, seed) -> MainRun:
+        from misseries.estimator import MultiSampleEstimator
+
         counts = np.asarray(counts, dtype=np.int64)
         used = np.flatnonzero(counts > 0)
         started = time.perf_counter()
