@@ -242,7 +242,7 @@ def _row_text(row: dict) -> str:
 
 
 def _table(rows: list[dict]) -> str:
-    columns = [("scene", "scene", "{}"), ("triangles", "tris", "{}"), ("bvh", "BVH s", "{:.3f}"),
+    columns = [("scene", "scene", "{}"), ("triangles", "tris", "{}"), ("bvh", "BVH s", "{:.3g}"),
                ("rays_per_second", "Mrays/s", "{:.3g}"), ("samples_per_second", "Msamp/s", "{:.3g}"),
                ("mitsuba_samples_per_second", "Mi Msamp/s", "{:.3g}"), ("speed_ratio", "ours/Mi", "{:.3g}"),
                ("relmse", "relMSE", "{:.3g}"), ("mitsuba_relmse", "Mi relMSE", "{:.3g}"),
