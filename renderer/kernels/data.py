@@ -54,11 +54,17 @@ def _check_scene(scene: Scene) -> None:
         raise ValueError(f"{where}: mesh.material holds an index outside 0..{n_mats - 1}")
     if mesh.emitter.max() >= n_emitters or mesh.emitter.min() < -1:
         raise ValueError(f"{where}: mesh.emitter holds an index outside -1..{n_emitters - 1}")
+    radiance = np.asarray(scene.emitters.radiance, dtype=np.float64)
+    if not np.isfinite(radiance).all() or (radiance < 0).any():
+        raise ValueError(f"{where}: emitter radiance must be finite and non-negative")
+    reflectance = np.asarray(mats.reflectance, dtype=np.float64)
+    if not np.isfinite(reflectance).all() or (reflectance < 0).any():
+        raise ValueError(f"{where}: material reflectance must be finite and non-negative")
     known = (DIFFUSE, CONDUCTOR, ROUGH_CONDUCTOR, BLEND)
     for m in range(n_mats):
         if mats.kind[m] not in known:
             raise ValueError(f"{where}: material {m} has unknown kind tag {mats.kind[m]}")
-        if mats.kind[m] == ROUGH_CONDUCTOR and not mats.alpha[m] > 0.0:
+        if mats.kind[m] == ROUGH_CONDUCTOR and not 0.0 < mats.alpha[m] < np.inf:
             raise ValueError(f"{where}: roughconductor material {m} needs alpha > 0, got {mats.alpha[m]}")
         if mats.kind[m] == BLEND:
             for c in mats.children[m]:
