@@ -81,3 +81,13 @@ def test_generated_scene_loads_through_the_ply_reader(tmp_path):
     assert np.sum(scene.mesh.shape == sphere) >= 2000
     mesh = load_ply(tmp_path / "gen" / "sphere.ply")
     np.testing.assert_allclose(mesh.normals, mesh.positions / np.linalg.norm(mesh.positions, axis=1, keepdims=True), atol=1e-6)
+
+
+def test_speed_part_runs_end_to_end_without_mitsuba(capsys):
+    argv = ["--scenes", "cornell-box", "--seconds", "0.05", "--rays", "256", "--no-mitsuba", "--no-startup"]
+    figures = bench.run_part("speed", argv)
+    assert math.isnan(figures["pt_speed_ratio"])
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[-1] == "pt_speed_ratio=nan"
+    row = next(line for line in lines if line.startswith("# scene=cornell-box"))
+    assert "triangles=36" in row and "relmse=" in row and "samples_per_second=" in row
