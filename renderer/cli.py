@@ -49,6 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--variance", metavar="PATH", help="also write the variance of each pixel's mean")
     render.add_argument("--exposure", type=float, default=0.0, help="exposure in stops for a .png output (default: 0)")
     render.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    render.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                        help="an option of the technique, e.g. --option patches=25000 (repeatable)")
     render.set_defaults(handler=render_command)
 
     info = commands.add_parser("info", help="describe a scene: counts, bounds, materials, emitters")
@@ -81,6 +83,24 @@ def scene_label(path: Path) -> str:
     return path.parent.name if path.stem == "scene" and path.parent.name else path.stem
 
 
+def technique_options(pairs: list[str]) -> dict:
+    """``["patches=25000", "mode=fast"]`` -> ``{"patches": 25000, "mode": "fast"}`` (numbers parsed)."""
+    options = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key.isidentifier():
+            raise ValueError(f"--option: expected KEY=VALUE with an identifier KEY, got {pair!r}")
+        for kind in (int, float):
+            try:
+                options[key] = kind(text)
+                break
+            except ValueError:
+                continue
+        else:
+            options[key] = text
+    return options
+
+
 def render_command(args: argparse.Namespace) -> int:
     from renderer import render as render_module
     from renderer.imageio import write_image
@@ -94,7 +114,9 @@ def render_command(args: argparse.Namespace) -> int:
     for target in filter(None, (output, args.variance and Path(args.variance))):
         _check_output(target)
     scene = load_scene(path)
-    result = render_module.render(scene, technique=args.technique, spp=args.spp, seconds=args.time, seed=args.seed, progress=not args.quiet)
+    options = technique_options(args.option)
+    result = render_module.render(scene, technique=args.technique, spp=args.spp, seconds=args.time, seed=args.seed,
+                                  progress=not args.quiet, **options)
     if result.spp == 0:
         print("renderer: interrupted before the first pass ended; nothing written", file=sys.stderr)
         return 130

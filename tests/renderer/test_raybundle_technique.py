@@ -16,3 +16,12 @@ def test_render_loop_technique():
     assert np.isfinite(result.image).all()
     with pytest.raises(ValueError, match="unknown options"):
         render(enclosure(), technique="raybundle", spp=1, progress=False, bogus=1)
+
+
+def test_cli_technique_options_are_parsed():
+    from renderer.cli import technique_options
+
+    assert technique_options(["patches=300", "max_edge=0.25", "name=fast"]) == {"patches": 300, "max_edge": 0.25,
+                                                                                "name": "fast"}
+    with pytest.raises(ValueError, match="--option"):
+        technique_options(["patches"])
