@@ -62,7 +62,7 @@ class _Grid:
             return np.zeros(np.shape(x), dtype=np.int64)
         if self.discrete:
             return np.asarray(x, dtype=np.int64)
-        scaled = (np.asarray(x, float) - self.low) / (self.high - self.low) * self.bins
+        scaled = (np.asarray(x, float) - self.low) * (1.0 / (self.high - self.low)) * self.bins
         return np.clip(scaled.astype(np.int64), 0, self.bins - 1)
 
     def inside(self, x: np.ndarray) -> np.ndarray:
@@ -90,7 +90,10 @@ class Histogram(_Grid):
         self.density = probs / self.cell_measure(self.bins)
 
     def sample(self, m: int, rng) -> np.ndarray:
-        cells = np.minimum(np.searchsorted(self.cdf, rng.random(m), side="right"), self.bins - 1)
+        if self.bins == 1:
+            cells = np.zeros(m, dtype=np.int64)
+        else:
+            cells = np.minimum(np.searchsorted(self.cdf, rng.random(m), side="right"), self.bins - 1)
         if self.discrete:
             return cells.astype(np.int64)
         return self.low + (cells + rng.random(m)) * ((self.high - self.low) / self.bins)

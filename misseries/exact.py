@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from misseries.heuristics import contributions
+from misseries.heuristics import estimates as weighted_estimates
 from misseries.paths import PathBatch
 from misseries.series import check_terms
 from misseries.technique import check_compatible, path_probabilities, prefix_pdfs
@@ -129,8 +129,8 @@ class ExactProblem:
         out = np.zeros((len(self.techniques), self.batch.n))
         for i in range(len(self.techniques)):
             rows = np.flatnonzero(self.path_probs[i] > 0)
-            c = contributions(weighting, self.pdfs[:, rows], self.terms[rows], counts, self.batch.length[rows], i)
-            out[i, rows] = c.sum(axis=1)
+            out[i, rows] = weighted_estimates(weighting, self.pdfs[:, rows], self.terms[rows], counts,
+                                              self.batch.length[rows], i)
         return out
 
     def moments(self, weighting, counts) -> ExactResult:
@@ -151,6 +151,31 @@ class ExactProblem:
             technique_variances=np.where(used, variances, 0.0),
             counts=counts,
             covered=self.uncovered(counts).size == 0,
+        )
+
+    def one_sample_moments(self, weighting, probabilities) -> ExactResult:
+        """Exact moments of one sample of one-sample MIS with selection ``probabilities`` (eq. 3.12).
+
+        The weighting is evaluated with the probabilities in place of counts; the result's
+        ``variance`` is that of a single sample (divide by the number of samples).
+        """
+        c = self._counts(probabilities)
+        if abs(c.sum() - 1.0) > 1e-12:
+            raise ValueError(f"probabilities must sum to 1, got {c.sum()}")
+        estimates = self.estimates(weighting, c)
+        used = c > 0
+        scaled = np.divide(estimates, c[:, None], out=np.zeros_like(estimates), where=used[:, None])
+        means = np.einsum("kn,kn->k", self.path_probs, estimates)
+        second = c @ np.einsum("kn,kn->k", self.path_probs, scaled**2)
+        expectation = float(math.fsum(means[used]))
+        return ExactResult(
+            expectation=expectation,
+            variance=max(second - expectation**2, 0.0),
+            value=self.value,
+            technique_means=np.where(used, means, 0.0),
+            technique_variances=np.zeros_like(means),
+            counts=c,
+            covered=self.uncovered(c).size == 0,
         )
 
     def variance(self, weighting, counts) -> float:

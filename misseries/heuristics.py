@@ -152,6 +152,26 @@ def prefix_weights(pdfs, counts, order: int, heuristic: PerTermHeuristic | None 
     return (heuristic or Balance())(restricted, counts)
 
 
+def _fused(kernel, arguments, pdfs, terms, counts, length, own: int) -> np.ndarray:
+    """Run a fused estimate kernel of :mod:`misseries.kernels.weights` and turn its code into errors."""
+    from misseries.kernels.weights import BAD_DENSITY, OWN_DENSITY_ZERO
+
+    pdfs = np.ascontiguousarray(pdfs, dtype=float)
+    counts = np.asarray(counts, dtype=float)
+    if pdfs.ndim != 3 or counts.shape != (pdfs.shape[0],):
+        raise ValueError(f"pdfs must be [k, n, J] with counts [k], got {pdfs.shape} and {counts.shape}")
+    if not np.all(np.isfinite(counts)) or np.any(counts < 0.0) or not counts.sum() > 0.0:
+        raise ValueError(f"counts must be finite, non-negative and not all zero, got {counts}")
+    terms, length = _check_terms(terms, length, pdfs.shape)
+    out = np.empty(pdfs.shape[1])
+    code = kernel(*arguments, pdfs, terms, counts, length, int(own), out)
+    if code == BAD_DENSITY:
+        raise ValueError("pdfs must be finite and non-negative")
+    if code == OWN_DENSITY_ZERO:
+        raise ValueError(f"a path drawn by technique {own} has zero prefix density under it")
+    return out
+
+
 def _mask(weights: np.ndarray, length) -> np.ndarray:
     alive = np.arange(weights.shape[-1]) < np.asarray(length)[:, None]
     return np.where(alive, weights, 0.0)
@@ -170,6 +190,13 @@ class PerTerm:
     def weights(self, pdfs, terms, counts, length) -> np.ndarray:
         return _mask(self.heuristic(pdfs, counts), length)
 
+    def estimates(self, pdfs, terms, counts, length, own: int) -> np.ndarray:
+        """``F[n] = sum_j c_own,j`` in one fused kernel (what estimators call)."""
+        from misseries.kernels.weights import per_term_estimates
+
+        arguments = (self.heuristic.tag, float(self.heuristic.param), 0)
+        return _fused(per_term_estimates, arguments, pdfs, terms, counts, length, own)
+
 
 @dataclass(frozen=True)
 class SeedPathLevel:
@@ -182,6 +209,12 @@ class SeedPathLevel:
     def weights(self, pdfs, terms, counts, length) -> np.ndarray:
         w = seed_path_weights(pdfs, terms, counts, length)
         return _mask(np.repeat(w[:, :, None], np.shape(pdfs)[2], axis=2), length)
+
+    def estimates(self, pdfs, terms, counts, length, own: int) -> np.ndarray:
+        """``F[n] = w_own(z) sum_j L_j / P_own,j`` in one fused kernel."""
+        from misseries.kernels.weights import seed_path_estimates
+
+        return _fused(seed_path_estimates, (), pdfs, terms, counts, length, own)
 
 
 @dataclass(frozen=True)
@@ -197,6 +230,15 @@ class Prefix:
 
     def weights(self, pdfs, terms, counts, length) -> np.ndarray:
         return _mask(prefix_weights(pdfs, counts, self.order, self.heuristic), length)
+
+    def estimates(self, pdfs, terms, counts, length, own: int) -> np.ndarray:
+        """``F[n] = sum_j c_own,j`` in one fused kernel."""
+        from misseries.kernels.weights import per_term_estimates
+
+        if int(self.order) != self.order or self.order < 1:
+            raise ValueError(f"Prefix: order must be a positive integer, got {self.order}")
+        arguments = (self.heuristic.tag, float(self.heuristic.param), int(self.order))
+        return _fused(per_term_estimates, arguments, pdfs, terms, counts, length, own)
 
 
 class OptimalPerTerm:
@@ -243,6 +285,13 @@ class OptimalPerTerm:
             c = self.contributions(pdfs, terms, counts, length, i)
             out[i] = np.divide(c * pdfs[i], terms_arr, out=np.zeros_like(c), where=terms_arr != 0)
         return out
+
+
+def estimates(weighting, pdfs, terms, counts, length, own: int) -> np.ndarray:
+    """``F[n] = sum_j c_own,j``: a weighting's fused ``estimates`` when it has one, else the row sums of :func:`contributions`."""
+    if hasattr(weighting, "estimates"):
+        return weighting.estimates(pdfs, terms, counts, length, own)
+    return contributions(weighting, pdfs, terms, counts, length, own).sum(axis=1)
 
 
 def contributions(weighting, pdfs, terms, counts, length, own: int) -> np.ndarray:

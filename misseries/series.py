@@ -40,12 +40,15 @@ class Series(Protocol):
 
 def check_terms(terms: np.ndarray, batch: PathBatch, owner: str) -> np.ndarray:
     """Validate what a series returned: shape ``[n, J]``, finite, zero beyond the lengths."""
-    terms = np.asarray(terms, dtype=float)
+    from misseries.kernels.checks import NON_FINITE, OK, check_levels
+
+    terms = np.ascontiguousarray(terms, dtype=float)
     if terms.shape != (batch.n, batch.depth):
         raise ValueError(f"{owner}.terms must return shape {(batch.n, batch.depth)}, got {terms.shape}")
-    if not np.all(np.isfinite(terms)):
+    code = check_levels(terms, batch.length, False, False)
+    if code == NON_FINITE:
         raise ValueError(f"{owner}.terms returned non-finite values")
-    if np.any(terms[~batch.mask] != 0.0):
+    if code != OK:
         raise ValueError(f"{owner}.terms must be zero beyond each path's length")
     return terms
 
@@ -126,10 +129,6 @@ class FredholmSeries:
         _level_of(level, self.depth, "FredholmSeries")
         return self._domain
 
-    def _points(self, batch: PathBatch, rows: np.ndarray, j: int) -> np.ndarray:
-        x = batch.points[rows, j]
-        return x[:, 0] if self._domain.dim == 1 else x
-
     def _call(self, name: str, *args) -> np.ndarray:
         values = np.asarray(getattr(self, name)(*args), dtype=float)
         if values.shape != (len(args[0]),):
@@ -139,23 +138,28 @@ class FredholmSeries:
         return values
 
     def terms(self, batch: PathBatch) -> np.ndarray:
+        """All terms at once: the three functions are called once each on flat point arrays."""
+        from misseries.kernels.checks import flatten_levels, neumann_products
+
         if self.depth is not None and batch.depth > self.depth:
             raise ValueError(f"FredholmSeries.terms: paths have {batch.depth} levels, the series {self.depth}")
         out = np.zeros((batch.n, batch.depth))
-        rows = np.flatnonzero(batch.length > 0)
-        if batch.depth == 0 or rows.size == 0:
+        if batch.depth == 0:
             return out
-        x = self._points(batch, rows, 0)
-        throughput = self._call("response", x)
-        out[rows, 0] = throughput * self._call("source", x)
-        for j in range(1, batch.depth):
-            keep = batch.length[rows] > j
-            rows, throughput, previous = rows[keep], throughput[keep], x[keep]
-            if rows.size == 0:
-                break
-            x = self._points(batch, rows, j)
-            throughput = throughput * self._call("kernel", previous, x)
-            out[rows, j] = throughput * self._call("source", x)
+        flat = flatten_levels(batch.points, batch.length)
+        if len(flat) == 0:
+            return out
+        if self._domain.dim == 1:
+            flat = flat[:, 0]
+        length = batch.length[batch.length > 0]
+        starts = np.concatenate(([0], np.cumsum(length)[:-1]))
+        later = np.ones(len(flat), dtype=bool)
+        later[starts] = False
+        steps = np.flatnonzero(later)
+        response = self._call("response", flat[starts])
+        kernel = self._call("kernel", flat[steps - 1], flat[steps]) if steps.size else np.zeros(0)
+        source = self._call("source", flat)
+        neumann_products(batch.length, response, kernel, source, out)
         return out
 
 

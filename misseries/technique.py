@@ -77,17 +77,29 @@ def check_compatible(series, techniques: Sequence) -> None:
                 )
 
 
-def checked_prefix_pdf(technique, batch: PathBatch, name: str | None = None) -> np.ndarray:
-    """``technique.prefix_pdf(batch)`` after checking shape, sign and finiteness."""
-    name = name or _name(technique)
-    pdf = np.asarray(technique.prefix_pdf(batch), dtype=float)
+def _validate_pdf(pdf: np.ndarray, batch: PathBatch, name: str) -> None:
+    from misseries.kernels.checks import NEGATIVE, NON_FINITE, check_levels
+
+    code = check_levels(pdf, batch.length, True, True)
+    if code == NON_FINITE:
+        raise ValueError(f"{name}.prefix_pdf returned non-finite densities")
+    if code == NEGATIVE:
+        raise ValueError(f"{name}.prefix_pdf returned negative densities")
+
+
+def _raw_pdf(technique, batch: PathBatch, name: str) -> np.ndarray:
+    pdf = np.asarray(technique.prefix_pdf(batch))
     if pdf.shape != (batch.n, batch.depth):
         raise ValueError(f"{name}.prefix_pdf must return shape {(batch.n, batch.depth)}, got {pdf.shape}")
-    if not np.all(np.isfinite(pdf)):
-        raise ValueError(f"{name}.prefix_pdf returned non-finite densities")
-    if np.any(pdf < 0.0):
-        raise ValueError(f"{name}.prefix_pdf returned negative densities")
-    return np.where(batch.mask, pdf, 0.0)
+    return pdf
+
+
+def checked_prefix_pdf(technique, batch: PathBatch, name: str | None = None) -> np.ndarray:
+    """``technique.prefix_pdf(batch)`` after checking shape, sign and finiteness; padding set to 0."""
+    name = name or _name(technique)
+    pdf = np.require(_raw_pdf(technique, batch, name), dtype=float, requirements=["C", "W"])
+    _validate_pdf(pdf, batch, name)
+    return pdf
 
 
 def checked_stop_prob(technique, batch: PathBatch, name: str | None = None) -> np.ndarray:
@@ -115,7 +127,10 @@ def prefix_pdfs(techniques: Sequence, batch: PathBatch, drawn_by: int | None = N
     delta levels among ``1..j`` differ from the drawer's gets ``P_kj = 0``: its density is
     with respect to another measure, so it cannot have produced that prefix (eq. 2.4).
     """
-    pdfs = np.stack([checked_prefix_pdf(t, batch, _name(t, i)) for i, t in enumerate(techniques)])
+    pdfs = np.empty((len(techniques), batch.n, batch.depth))
+    for i, technique in enumerate(techniques):
+        pdfs[i] = _raw_pdf(technique, batch, _name(technique, i))
+        _validate_pdf(pdfs[i], batch, _name(technique, i))
     if drawn_by is not None and any(t.delta_levels for t in techniques):
         for k, technique in enumerate(techniques):
             pdfs[k, :, _delta_mismatch(technique, techniques[drawn_by], batch.depth)] = 0.0

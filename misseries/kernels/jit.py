@@ -14,3 +14,8 @@ _OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "num
 def jit(function):
     """Compile ``function`` as a cached, GIL-free nopython kernel."""
     return njit(**_OPTIONS)(function)
+
+
+def inline_jit(function):
+    """Like :func:`jit`, and inlined into numba callers (no call or reference-count overhead)."""
+    return njit(inline="always", **_OPTIONS)(function)

@@ -9,29 +9,68 @@ from __future__ import annotations
 
 import numpy as np
 
-from misseries.kernels.jit import jit
+from misseries.kernels.jit import inline_jit, jit
 
 
-@jit
+@inline_jit
 def _bin_of(x, low, high, discrete, bins):
     if bins == 1:
         return 0
     if discrete:
         return min(max(int(x), 0), bins - 1)
-    cell = int((x - low) / (high - low) * bins)
+    cell = int((x - low) * (1.0 / (high - low)) * bins)  # loop-invariant reciprocal: no division per call
     return min(max(cell, 0), bins - 1)
 
 
-@jit
-def _draw(cdf, low, high, discrete, rng):
-    bins = cdf.shape[0]
-    cell = min(np.searchsorted(cdf, rng.random(), side="right"), bins - 1)
+@inline_jit
+def _cell_of(cdf, u):
+    """The first cell whose cumulative probability exceeds ``u`` (binary search)."""
+    lo, hi = 0, cdf.shape[0] - 1
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if cdf[mid] <= u:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@inline_jit
+def _cell_in_row(cdf, row, bins, u):
+    """:func:`_cell_of` on ``cdf[row, :bins]`` of a 2-D table, without making a view."""
+    lo, hi = 0, bins - 1
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if cdf[row, mid] <= u:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@inline_jit
+def _position(cell, bins, low, high, discrete, rng):
     if discrete:
         return float(cell)
     return low + (cell + rng.random()) * ((high - low) / bins)
 
 
-@jit
+@inline_jit
+def _draw(cdf, low, high, discrete, rng):
+    """A point of the histogram with cumulative table ``cdf``; one bin costs one random number."""
+    bins = cdf.shape[0]
+    cell = 0 if bins == 1 else _cell_of(cdf, rng.random())
+    return _position(cell, bins, low, high, discrete, rng)
+
+
+@inline_jit
+def _draw_row(cdf, row, bins, low, high, discrete, rng):
+    """:func:`_draw` from row ``row`` (first ``bins`` cells) of a 2-D cumulative table."""
+    cell = 0 if bins == 1 else _cell_in_row(cdf, row, bins, rng.random())
+    return _position(cell, bins, low, high, discrete, rng)
+
+
+@inline_jit
 def _inside(x, low, high, discrete):
     if discrete:
         return x >= low and x < high

@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from misseries.kernels.jit import jit
+from misseries.kernels.jit import inline_jit, jit
 
 BALANCE = 0
 POWER = 1
@@ -33,48 +33,92 @@ MAXIMUM = 2
 CUTOFF = 3
 
 
-@jit
-def heuristic_weight(tag, param, pdfs, counts, i):
-    """Weight of technique ``i`` for one term: ``pdfs[k]`` its prefix densities, ``counts[k]``."""
+@inline_jit
+def balance_weight(pdfs, counts, i, unused=0.0):
+    """``N_i p_i / sum_k N_k p_k`` (eq. 3.3), guarded."""
     own = counts[i] * pdfs[i]
     if not own > 0.0:
         return 0.0
-    k = pdfs.shape[0]
-    if tag == BALANCE:
-        total = 0.0
-        for m in range(k):
-            total += counts[m] * pdfs[m]
-        if not (total > 0.0 and total < math.inf):
-            return 0.0
-        return own / total
-    largest = 0.0
-    for m in range(k):
-        largest = max(largest, counts[m] * pdfs[m])
-    if not largest < math.inf:
+    total = 0.0
+    for m in range(pdfs.shape[0]):
+        total += counts[m] * pdfs[m]
+    if not (total > 0.0 and total < math.inf):
         return 0.0
-    if tag == POWER:
-        total = 0.0
-        for m in range(k):
-            total += (counts[m] * pdfs[m] / largest) ** param
-        return (own / largest) ** param / total
-    if tag == MAXIMUM:
-        if own < largest:
-            return 0.0
-        ties = 0
-        for m in range(k):
-            if counts[m] * pdfs[m] == largest:
-                ties += 1
-        return 1.0 / ties
-    # CUTOFF
-    threshold = param * largest
+    return own / total
+
+
+@inline_jit
+def _largest(pdfs, counts):
+    largest = 0.0
+    for m in range(pdfs.shape[0]):
+        largest = max(largest, counts[m] * pdfs[m])
+    return largest
+
+
+@inline_jit
+def power_weight(pdfs, counts, i, beta):
+    """``(N_i p_i)^beta / sum_k (N_k p_k)^beta`` (eq. 3.4), scaled by the largest to avoid overflow."""
+    own = counts[i] * pdfs[i]
+    largest = _largest(pdfs, counts)
+    if not (own > 0.0 and largest < math.inf):
+        return 0.0
+    total = 0.0
+    for m in range(pdfs.shape[0]):
+        total += (counts[m] * pdfs[m] / largest) ** beta
+    return (own / largest) ** beta / total
+
+
+@inline_jit
+def maximum_weight(pdfs, counts, i, unused=0.0):
+    """1 / #ties for the largest ``N_i p_i``, else 0 (eq. 3.5)."""
+    own = counts[i] * pdfs[i]
+    largest = _largest(pdfs, counts)
+    if not (own > 0.0 and largest < math.inf) or own < largest:
+        return 0.0
+    ties = 0
+    for m in range(pdfs.shape[0]):
+        if counts[m] * pdfs[m] == largest:
+            ties += 1
+    return 1.0 / ties
+
+
+@inline_jit
+def cutoff_weight(pdfs, counts, i, alpha):
+    """Balance among the ``N_k p_k >= alpha max`` (eq. 3.6)."""
+    own = counts[i] * pdfs[i]
+    largest = _largest(pdfs, counts)
+    if not (own > 0.0 and largest < math.inf):
+        return 0.0
+    threshold = alpha * largest
     if own < threshold:
         return 0.0
     total = 0.0
-    for m in range(k):
+    for m in range(pdfs.shape[0]):
         weighted = counts[m] * pdfs[m]
         if weighted >= threshold:
             total += weighted
     return own / total
+
+
+@jit
+def heuristic_weight(tag, param, pdfs, counts, i):
+    """Weight of technique ``i`` for one term: ``pdfs[k]`` its prefix densities, ``counts[k]``.
+
+    Hot loops call :func:`weight` instead, which inlines the balance heuristic.
+    """
+    if tag == BALANCE:
+        return balance_weight(pdfs, counts, i, param)
+    if tag == POWER:
+        return power_weight(pdfs, counts, i, param)
+    if tag == MAXIMUM:
+        return maximum_weight(pdfs, counts, i, param)
+    return cutoff_weight(pdfs, counts, i, param)
+
+
+def weight_function(tag: int):
+    """The scalar weight function of ``tag``, ``f(pdfs, counts, i, param)``: kernels built per
+    configuration close over it, so the tag is not dispatched in their hot loop."""
+    return {BALANCE: balance_weight, POWER: power_weight, MAXIMUM: maximum_weight, CUTOFF: cutoff_weight}[tag]
 
 
 @jit
@@ -138,7 +182,80 @@ def seed_path_weights(pdfs, terms, counts, length, out):
             for m in range(k):
                 column[m] = pdfs[m, a, last] if depth > 0 else 1.0
             for i in range(k):
-                out[i, a] = heuristic_weight(BALANCE, 0.0, column, counts, i)
+                out[i, a] = balance_weight(column, counts, i)
         else:
             for i in range(k):
                 out[i, a] = unnormalized[i] / total
+
+
+ESTIMATE_OK = 0
+BAD_DENSITY = 1
+OWN_DENSITY_ZERO = 2
+
+
+@jit
+def _gather(pdfs, a, j, source, column):
+    """``column[m] = pdfs[m, a, source]`` for the techniques that reach term ``j`` (``P_mj > 0``)."""
+    for m in range(pdfs.shape[0]):
+        column[m] = pdfs[m, a, source] if pdfs[m, a, j] > 0.0 else 0.0
+
+
+@jit
+def _densities_valid(pdfs, a, j):
+    for m in range(pdfs.shape[0]):
+        p = pdfs[m, a, j]
+        if not (p >= 0.0 and p < math.inf):
+            return False
+    return True
+
+
+@jit
+def per_term_estimates(tag, param, order, pdfs, terms, counts, length, own, out):
+    """``out[a] = sum_j w_own,j L_j / P_own,j`` for paths drawn by ``own`` (eq. 3.1), fused.
+
+    ``order = 0``: per-term weights (eq. 3.3-3.6); ``order = m >= 1``: prefix weights, the
+    densities of level ``m`` for terms ``j >= m`` among the techniques reaching ``j`` (eq. 3.9).
+    Returns ``ESTIMATE_OK``, ``BAD_DENSITY`` (a negative or non-finite density) or
+    ``OWN_DENSITY_ZERO`` (a level of the path where the drawing technique's density is zero:
+    it cannot have drawn the path).
+    """
+    column = np.empty(pdfs.shape[0])
+    for a in range(pdfs.shape[1]):
+        total = 0.0
+        for j in range(length[a]):
+            own_pdf = pdfs[own, a, j]
+            if not own_pdf > 0.0:
+                return OWN_DENSITY_ZERO
+            value = terms[a, j]
+            if value == 0.0:
+                continue
+            if not _densities_valid(pdfs, a, j):
+                return BAD_DENSITY
+            source = j if order == 0 else min(j, order - 1)
+            _gather(pdfs, a, j, source, column)
+            total += heuristic_weight(tag, param, column, counts, own) * value / own_pdf
+        out[a] = total
+    return ESTIMATE_OK
+
+
+@jit
+def seed_path_estimates(pdfs, terms, counts, length, own, out):
+    """``out[a] = w_own(z) sum_j L_j / P_own,j`` with the seed's path-level weight (eq. 3.7-3.8), fused."""
+    k = pdfs.shape[0]
+    weights = np.empty((k, 1))
+    for a in range(pdfs.shape[1]):
+        total = 0.0
+        for j in range(length[a]):
+            if not pdfs[own, a, j] > 0.0:
+                return OWN_DENSITY_ZERO
+            value = terms[a, j]
+            if value == 0.0:
+                continue
+            if not _densities_valid(pdfs, a, j):
+                return BAD_DENSITY
+            total += value / pdfs[own, a, j]
+        if total != 0.0:
+            seed_path_weights(pdfs[:, a : a + 1], terms[a : a + 1], counts, length[a : a + 1], weights)
+            total *= weights[own, 0]
+        out[a] = total
+    return ESTIMATE_OK

@@ -64,6 +64,11 @@ class RandomWalk:
         self.delta_levels = frozenset(int(level) for level in delta_levels)
         self._tables = self._grid_tables()
 
+    @property
+    def grid_tables(self) -> dict | None:
+        """The arrays of the numba kernels, or ``None`` when a block is not piecewise constant."""
+        return self._tables
+
     def domain(self, level: int):
         if level < 1 or (self.depth is not None and level > self.depth):
             raise ValueError(f"RandomWalk.domain: level must lie in [1, {self.depth}], got {level}")
