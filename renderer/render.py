@@ -8,7 +8,8 @@ after the current pass and returns the image so far (``interrupted`` tells which
 Techniques plug in through a registry: a class registered with
 :func:`register_technique` is built as ``cls(scene, kernel_scene, **options)`` and must
 offer ``compile()`` (warm-up) and ``render_pass(film, seed, sample_start, n_samples) ->
-rays traced``. Unknown names are imported from ``renderer.techniques.<name>``.
+rays traced``; it may offer ``finish(film)``, called once after the last pass (e.g. to
+write debug outputs). Unknown names are imported from ``renderer.techniques.<name>``.
 """
 
 from __future__ import annotations
@@ -156,6 +157,9 @@ def render(scene: Scene | KernelScene, technique: str = "path", spp: int | None 
     finally:
         bar.close()
     elapsed = time.perf_counter() - start
+    finish = getattr(engine, "finish", None)
+    if finish is not None:
+        finish(film)
     done = film.samples_per_pixel()
     return RenderResult(film.mean(), film.variance(), done, elapsed, compile_seconds, bvh_seconds, rays,
                         film.bad_samples, interrupted, technique, int(seed), film)

@@ -1,0 +1,125 @@
+"""Bidirectional path tracing, Python side: buffers, options and the per-strategy images.
+
+:class:`BDPT` owns what the kernels of :mod:`renderer.kernels.bdpt` write besides the film:
+the splat buffers of the fixed pixel blocks (merged into ``film.splat`` after every pass, in
+block order, so the image does not depend on the thread count) and, on request, the
+image of every strategy ``(s, t)`` with at most ``debug_depth`` segments, weighted and
+unweighted. The weighted strategy images of one path length add up to that length's share
+of the BDPT image; each unweighted one is an unbiased image of the paths its strategy can
+make on its own (zero where it cannot: e.g. t = 1 behind a mirror seen by the camera).
+
+Options: ``heuristic`` ("power", beta = 2, the default; or "balance"), ``light_only``
+(t = 1 strategies only, unweighted: plain light tracing), ``debug_depth`` (0: no strategy
+images).
+
+Variance: the film's per-pixel variance covers the camera-side estimates only (splats land
+on other pixels than their sample's); for error bars of a BDPT image render independent
+seeds and take batch means (as the reference tests do).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from misseries.kernels.weights import BALANCE, POWER
+from renderer.film import Film
+from renderer.kernels.bdpt import SPLAT_BLOCKS, render_pass, strategy_count
+from renderer.kernels.data import KernelScene
+
+HEURISTICS = {"power": (POWER, 2.0), "balance": (BALANCE, 0.0)}
+DEFAULT_DEBUG_DEPTH = 5
+
+
+def strategies(max_depth: int) -> list[tuple[int, int]]:
+    """Every strategy ``(s, t)`` with 1 .. ``max_depth`` segments, in debug-image order."""
+    return [(s, depth + 1 - s) for depth in range(1, max_depth + 1) for s in range(depth + 1)]
+
+
+class BDPT:
+    """BDPT over a prepared scene; ``render_pass`` adds samples to a :class:`~renderer.film.Film`."""
+
+    def __init__(self, kernel_scene: KernelScene, heuristic: str = "power", light_only: bool = False,
+                 debug_depth: int = 0):
+        if heuristic not in HEURISTICS:
+            raise ValueError(f"bdpt: heuristic must be one of {', '.join(HEURISTICS)}, got {heuristic!r}")
+        if isinstance(debug_depth, bool) or int(debug_depth) != debug_depth or debug_depth < 0:
+            raise ValueError(f"bdpt: debug_depth must be a non-negative integer, got {debug_depth!r}")
+        self.kernel_scene = kernel_scene
+        self.heuristic = heuristic
+        self.tag, self.param = HEURISTICS[heuristic]
+        self.light_only = bool(light_only)
+        self.debug_depth = int(debug_depth)
+        cam = kernel_scene.camera
+        self.height, self.width = cam.height, cam.width
+        n = strategy_count(self.debug_depth) if self.debug_depth else 0
+        hw = (self.height, self.width) if n else (1, 1)
+        self._block_splats = np.zeros((SPLAT_BLOCKS, self.height, self.width, 3))
+        self.debug_weighted = np.zeros((n, *hw, 3))
+        self.debug_unweighted = np.zeros((n, *hw, 3))
+        self._debug_splat_weighted = np.zeros((SPLAT_BLOCKS, n, *hw, 3))
+        self._debug_splat_unweighted = np.zeros((SPLAT_BLOCKS, n, *hw, 3))
+        self.debug_splat_weighted = np.zeros((n, *hw, 3))
+        self.debug_splat_unweighted = np.zeros((n, *hw, 3))
+        self.samples = 0  # pixel samples per pixel rendered by this object (for the debug images)
+
+    def compile(self) -> None:
+        """Compile (or load from the cache) the kernels with a pass of zero samples."""
+        self.render_pass(Film(self.width, self.height), 0, 0, 0)
+
+    def render_pass(self, film: Film, seed: int, sample_start: int, n_samples: int) -> int:
+        """Add ``n_samples`` samples per pixel (and as many light paths) to ``film``; returns rays traced."""
+        if (film.height, film.width) != (self.height, self.width):
+            raise ValueError(f"bdpt: film is {film.width}x{film.height}, the camera {self.width}x{self.height}")
+        n_pixels = self.width * self.height
+        bad = np.zeros(n_pixels, dtype=np.int64)
+        rays = np.zeros(n_pixels, dtype=np.int64)
+        self._block_splats[...] = 0.0
+        if self.debug_depth:
+            self._debug_splat_weighted[...] = 0.0
+            self._debug_splat_unweighted[...] = 0.0
+        render_pass(self.kernel_scene, np.uint64(seed), int(sample_start), int(n_samples), self.tag, self.param,
+                    self.light_only, film.total, film.total_sq, film.count, self._block_splats, bad, rays,
+                    self.debug_depth, self.debug_weighted, self.debug_unweighted, self._debug_splat_weighted,
+                    self._debug_splat_unweighted)
+        film.splat += self._block_splats.sum(axis=0)
+        film.light_paths += n_pixels * int(n_samples)
+        film.bad_samples += int(bad.sum())
+        if self.debug_depth:
+            self.debug_splat_weighted += self._debug_splat_weighted.sum(axis=0)
+            self.debug_splat_unweighted += self._debug_splat_unweighted.sum(axis=0)
+        self.samples += int(n_samples)
+        return int(rays.sum())
+
+    def strategy_images(self) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
+        """``{(s, t): (weighted, unweighted)}`` images [H, W, 3] of the samples rendered so far."""
+        if not self.debug_depth:
+            raise ValueError("bdpt: strategy images need debug_depth > 0")
+        if self.samples == 0:
+            raise ValueError("bdpt: no samples rendered yet")
+        camera_scale = 1.0 / self.samples
+        splat_scale = 1.0 / self.samples  # W * H / light paths, with W * H light paths per sample
+        images = {}
+        for index, (s, t) in enumerate(strategies(self.debug_depth)):
+            if t == 1:
+                images[(s, t)] = (self.debug_splat_weighted[index] * splat_scale,
+                                  self.debug_splat_unweighted[index] * splat_scale)
+            else:
+                images[(s, t)] = (self.debug_weighted[index] * camera_scale,
+                                  self.debug_unweighted[index] * camera_scale)
+        return images
+
+    def write_strategy_images(self, folder: str | os.PathLike) -> list[Path]:
+        """Write ``s<s>_t<t>_weighted.exr`` and ``..._unweighted.exr`` per strategy into ``folder``."""
+        from renderer.imageio import write_image
+
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise ValueError(f"bdpt: debug folder {folder} does not exist")
+        written = []
+        for (s, t), (weighted, unweighted) in self.strategy_images().items():
+            written.append(write_image(folder / f"s{s}_t{t}_weighted.exr", weighted))
+            written.append(write_image(folder / f"s{s}_t{t}_unweighted.exr", unweighted))
+        return written

@@ -1,0 +1,353 @@
+"""Bidirectional path tracing: every (s, t) connection of a camera and a light subpath.
+
+One pixel sample traces a camera walk ``z_0 (camera), z_1, ...`` and a light walk
+``y_0 (light point), y_1, ...`` (:mod:`renderer.kernels.bdpt_walk`) and forms, for every
+``s`` light vertices and ``t >= 1`` camera vertices with ``s + t - 1`` segments within the
+scene's ``max_depth``, one path estimate (Veach 1997, chapter 10):
+
+* ``s = 0``: the camera walk itself hit an emitter, ``beta_z Le``;
+* ``s = 1``: next-event estimation: a fresh point on the lights connected to ``z_{t-1}``;
+* ``t = 1``: light tracing: ``y_{s-1}`` connected to the camera and splatted to the pixel it
+  projects to, with the film-normalised importance ``We`` of :mod:`renderer.kernels.camera`;
+* otherwise ``beta_y f_y G f_z beta_z`` with a shadow ray between ``y_{s-1}`` and ``z_{t-1}``.
+
+Each estimate is weighted by the MIS weight of :mod:`renderer.kernels.bdpt_mis` (balance or
+power heuristic of misseries, chosen by ``tag`` / ``param``); with ``light_only`` the
+technique keeps only the unweighted t = 1 strategies (plain light tracing). The segment
+``G`` takes the shading cosine at its camera-side end and the geometric one at its
+light-side end, like the path tracer's integrand.
+
+Output of a pass: camera-side estimates go to the film accumulators of their own pixel;
+splats go to ``block_splats[b]``, one buffer per fixed block of pixels, so the image does not
+depend on the thread count. With ``debug_depth = D > 0`` every strategy of at most ``D``
+segments also lands, weighted and unweighted, in its own image (:func:`strategy_index`).
+Non-finite estimates are counted in ``bad`` and dropped.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import prange
+
+from . import vec
+from .bdpt_mis import mis_weight
+from .bdpt_walk import (DELTA, MAT, MAX_VERTICES, N_FIELDS, PDF_FWD, TRI, area_density, camera_nee_dims, camera_subpath,
+                        geometric_normal, incoming, light_subpath, material, new_subpath, position,
+                        shading_normal, throughput)
+from .bsdf import bsdf_eval, bsdf_pdf, has_nondelta
+from .bvh import any_hit, new_stack
+from .camera import camera_importance, camera_pdf_w, camera_project
+from .data import KernelScene
+from .film import add_sample
+from .frame import frame_from_normal, to_local
+from .geometry import offset_origin
+from .jit import jit, parallel_jit
+from .lights import emission_pdf_w, emitted, light_pdf_a, sample_light_point
+from .rng import mix64, sample_key, uniform
+
+_SHADOW_EPS = 1e-6  # shadow rays stop this relative distance short of their target
+_LIGHT_STREAM = np.uint64(0x6C62272E07BB0142)  # makes the light walk's key differ from the camera's
+_BLACK = (0.0, 0.0, 0.0)
+SPLAT_BLOCKS = 8  # fixed pixel blocks, each with its own splat buffer
+
+
+@jit
+def strategy_index(s, t):
+    """Index of strategy (s, t) among the debug images: by segments ``s + t - 1``, then ``s``."""
+    depth = s + t - 1
+    return depth * (depth + 1) // 2 - 1 + s
+
+
+@jit
+def strategy_count(max_depth):
+    """Number of strategies with 1 .. ``max_depth`` segments."""
+    return (max_depth + 1) * (max_depth + 2) // 2 - 1
+
+
+@jit
+def _visible(scene, a, n_a, b, n_b, stack):
+    """True when the segment between surface points ``a`` and ``b`` is unoccluded."""
+    d = vec.sub(b, a)
+    origin = offset_origin(a, n_a, d)
+    target = offset_origin(b, n_b, vec.neg(d))
+    segment = vec.sub(target, origin)
+    length = vec.length(segment)
+    if length <= 0.0:
+        return False
+    return not any_hit(scene.bvh, origin, vec.scale(segment, 1.0 / length), 0.0, length * (1.0 - _SHADOW_EPS), stack)
+
+
+@jit
+def _local(verts, k, w):
+    return to_local(frame_from_normal(shading_normal(verts, k)), w)
+
+
+@jit
+def _rev_at_previous(mats, verts, k, w_from_next):
+    """Area density of ``verts[k-1]`` sampled at ``verts[k]`` arriving from ``w_from_next``."""
+    wi = _local(verts, k, w_from_next)
+    wo = _local(verts, k, incoming(verts, k))
+    pdf_w = bsdf_pdf(mats, material(verts, k), wi, wo)
+    return area_density(pdf_w, position(verts, k), position(verts, k - 1), geometric_normal(verts, k - 1))
+
+
+@jit
+def _hit_emitter(scene, cam, t, light, ratios, ones, tag, param):
+    """Strategy (0, t): the camera walk's vertex ``t - 1`` lies on an emitter."""
+    mesh = scene.mesh
+    tri = int(cam[t - 1, TRI])
+    emitter = mesh.emitter[tri]
+    if emitter < 0:
+        return _BLACK, 0.0
+    le = emitted(scene.emitters.radiance, emitter, shading_normal(cam, t - 1), incoming(cam, t - 1))
+    if vec.is_black(le):
+        return _BLACK, 0.0
+    value = vec.mul(throughput(cam, t - 1), le)
+    z_rev_last = light_pdf_a(scene, tri)
+    z_rev_prev = 0.0
+    if t >= 3:
+        pdf_w = emission_pdf_w(shading_normal(cam, t - 1), incoming(cam, t - 1))
+        z_rev_prev = area_density(pdf_w, position(cam, t - 1), position(cam, t - 2), geometric_normal(cam, t - 2))
+    weight = mis_weight(scene.materials, scene.rr_depth, cam, light, 0, t, z_rev_last, z_rev_prev, 0.0, 0.0,
+                        ratios, ones, tag, param)
+    return value, weight
+
+
+@jit
+def _next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param):
+    """Strategy (1, t): a fresh light point connected to camera vertex ``t - 1``; ``(value, weight, rays)``."""
+    mats = scene.materials
+    z = t - 1
+    m = material(cam, z)
+    if not has_nondelta(mats, m):
+        return _BLACK, 0.0, 0
+    base = camera_nee_dims(z)
+    tri, lp, ln_g, ln_s, pdf_a = sample_light_point(scene, uniform(key, base), uniform(key, base + 1),
+                                                    uniform(key, base + 2))
+    if tri < 0 or not pdf_a > 0.0:
+        return _BLACK, 0.0, 0
+    zp = position(cam, z)
+    to_light = vec.sub(lp, zp)
+    dist2 = vec.dot(to_light, to_light)
+    if dist2 <= 0.0:
+        return _BLACK, 0.0, 0
+    wl = vec.scale(to_light, 1.0 / math.sqrt(dist2))
+    le = emitted(scene.emitters.radiance, scene.mesh.emitter[tri], ln_s, vec.neg(wl))
+    if vec.is_black(le):
+        return _BLACK, 0.0, 0
+    wi_local = _local(cam, z, incoming(cam, z))
+    wo_local = _local(cam, z, wl)
+    f = bsdf_eval(mats, m, wi_local, wo_local)
+    if vec.is_black(f):
+        return _BLACK, 0.0, 0
+    g = abs(wo_local[2]) * abs(vec.dot(ln_g, wl)) / dist2
+    if g <= 0.0:
+        return _BLACK, 0.0, 0
+    if not _visible(scene, zp, geometric_normal(cam, z), lp, ln_g, stack):
+        return _BLACK, 0.0, 1
+    value = vec.scale(vec.mul(vec.mul(throughput(cam, z), f), le), g / pdf_a)
+    # the light point as vertex 0 of a one-vertex light subpath
+    for c in range(3):
+        nee[0, c] = lp[c]
+        nee[0, 3 + c] = ln_g[c]
+        nee[0, 6 + c] = ln_s[c]
+    nee[0, PDF_FWD] = pdf_a
+    nee[0, DELTA] = 0.0
+    nee[0, MAT] = scene.mesh.material[tri]
+    nee[0, TRI] = tri
+    y_rev_last = area_density(bsdf_pdf(mats, m, wi_local, wo_local), zp, lp, ln_g)
+    z_rev_last = area_density(emission_pdf_w(ln_s, vec.neg(wl)), lp, zp, geometric_normal(cam, z))
+    z_rev_prev = _rev_at_previous(mats, cam, z, wl) if t >= 3 else 0.0
+    weight = mis_weight(mats, scene.rr_depth, cam, nee, 1, t, z_rev_last, z_rev_prev, y_rev_last, 0.0,
+                        ratios, ones, tag, param)
+    return value, weight, 1
+
+
+@jit
+def _to_camera(scene, light, s, cam, stack, ratios, ones, tag, param, light_only):
+    """Strategy (s, 1): light vertex ``s - 1`` seen by the camera; ``(value, weight, row, col, rays)``."""
+    mats = scene.materials
+    y = s - 1
+    camera = scene.camera
+    yp = position(light, y)
+    ok, row, col, d, distance = camera_project(camera, yp)
+    if not ok:
+        return _BLACK, 0.0, -1, -1, 0
+    to_camera = vec.neg(d)
+    y_n_g = geometric_normal(light, y)
+    if s == 1:
+        f = emitted(scene.emitters.radiance, scene.mesh.emitter[int(light[0, TRI])], shading_normal(light, 0),
+                    to_camera)
+    else:
+        m = material(light, y)
+        if not has_nondelta(mats, m):
+            return _BLACK, 0.0, -1, -1, 0
+        f = bsdf_eval(mats, m, _local(light, y, incoming(light, y)), _local(light, y, to_camera))
+    if vec.is_black(f):
+        return _BLACK, 0.0, -1, -1, 0
+    cos_camera = vec.dot(d, vec.row(camera.frame, 3))
+    importance = camera_importance(camera, d) * cos_camera * abs(vec.dot(y_n_g, d)) / (distance * distance)
+    if not importance > 0.0:
+        return _BLACK, 0.0, -1, -1, 0
+    eye = vec.row(camera.frame, 0)
+    target = offset_origin(yp, y_n_g, to_camera)
+    segment = vec.sub(eye, target)
+    length = vec.length(segment)
+    if any_hit(scene.bvh, target, vec.scale(segment, 1.0 / length), 0.0, length * (1.0 - _SHADOW_EPS), stack):
+        return _BLACK, 0.0, -1, -1, 1
+    value = vec.scale(vec.mul(throughput(light, y), f), importance)
+    if light_only:
+        return value, 1.0, row, col, 1
+    y_rev_last = area_density(camera_pdf_w(camera, d), eye, yp, y_n_g)
+    y_rev_prev = _rev_at_previous(mats, light, y, to_camera) if s >= 2 else 0.0
+    weight = mis_weight(mats, scene.rr_depth, cam, light, s, 1, 0.0, 0.0, y_rev_last, y_rev_prev,
+                        ratios, ones, tag, param)
+    return value, weight, row, col, 1
+
+
+@jit
+def _connect(scene, light, s, cam, t, stack, ratios, ones, tag, param):
+    """Strategy (s >= 2, t >= 2): join ``light[s-1]`` and ``cam[t-1]``; ``(value, weight, rays)``."""
+    mats = scene.materials
+    y, z = s - 1, t - 1
+    my, mz = material(light, y), material(cam, z)
+    if not (has_nondelta(mats, my) and has_nondelta(mats, mz)):
+        return _BLACK, 0.0, 0
+    yp, zp = position(light, y), position(cam, z)
+    to_y = vec.sub(yp, zp)
+    dist2 = vec.dot(to_y, to_y)
+    if dist2 <= 0.0:
+        return _BLACK, 0.0, 0
+    w = vec.scale(to_y, 1.0 / math.sqrt(dist2))  # from z towards y
+    z_wi, z_wo = _local(cam, z, incoming(cam, z)), _local(cam, z, w)
+    y_wi, y_wo = _local(light, y, incoming(light, y)), _local(light, y, vec.neg(w))
+    f_z = bsdf_eval(mats, mz, z_wi, z_wo)
+    f_y = bsdf_eval(mats, my, y_wi, y_wo)
+    if vec.is_black(f_z) or vec.is_black(f_y):
+        return _BLACK, 0.0, 0
+    y_n_g, z_n_g = geometric_normal(light, y), geometric_normal(cam, z)
+    g = abs(z_wo[2]) * abs(vec.dot(y_n_g, w)) / dist2
+    if g <= 0.0:
+        return _BLACK, 0.0, 0
+    if not _visible(scene, zp, z_n_g, yp, y_n_g, stack):
+        return _BLACK, 0.0, 1
+    value = vec.scale(vec.mul(vec.mul(throughput(cam, z), f_z), vec.mul(f_y, throughput(light, y))), g)
+    z_rev_last = area_density(bsdf_pdf(mats, my, y_wi, y_wo), yp, zp, z_n_g)
+    z_rev_prev = _rev_at_previous(mats, cam, z, w) if t >= 3 else 0.0
+    y_rev_last = area_density(bsdf_pdf(mats, mz, z_wi, z_wo), zp, yp, y_n_g)
+    y_rev_prev = _rev_at_previous(mats, light, y, vec.neg(w))
+    weight = mis_weight(mats, scene.rr_depth, cam, light, s, t, z_rev_last, z_rev_prev, y_rev_last, y_rev_prev,
+                        ratios, ones, tag, param)
+    return value, weight, 1
+
+
+@jit
+def _debug_add(images, index, row, col, value):
+    for c in range(3):
+        images[index, row, col, c] += value[c]
+
+
+@jit
+def trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag, param, light_only,
+                 splat, debug_depth, debug_weighted, debug_unweighted, debug_splat_weighted,
+                 debug_splat_unweighted):
+    """One BDPT pixel sample: ``(camera-side estimate, rays, dropped splats)``; splats go to ``splat``."""
+    max_depth = scene.max_depth
+    cap_cam = MAX_VERTICES if max_depth < 0 else min(MAX_VERTICES, max_depth + 1)
+    cap_light = MAX_VERTICES if max_depth < 0 else min(MAX_VERTICES, max_depth)
+    if light_only:
+        n_cam, rays = 1, 0
+    else:
+        n_cam, rays = camera_subpath(scene, key, row, col, cam, cap_cam, stack)
+    n_light, light_rays = light_subpath(scene, mix64(key ^ _LIGHT_STREAM), light, cap_light, stack)
+    rays += light_rays
+    total = _BLACK
+    dropped = 0
+    for t in range(1, n_cam + 1):
+        for s in range(0, n_light + 1):
+            depth = s + t - 1
+            if depth < 1 or (max_depth >= 0 and depth > max_depth):
+                continue
+            if t == 1:
+                value, weight, r, c, traced = _to_camera(scene, light, s, cam, stack, ratios, ones, tag, param,
+                                                         light_only)
+                rays += traced
+                if weight <= 0.0:
+                    continue
+                weighted = vec.scale(value, weight)
+                if not vec.is_finite(weighted):
+                    dropped += 1
+                    continue
+                _debug_add(splat, 0, r, c, weighted)
+                if depth <= debug_depth:
+                    index = strategy_index(s, t)
+                    _debug_add(debug_splat_weighted, index, r, c, weighted)
+                    _debug_add(debug_splat_unweighted, index, r, c, value)
+                continue
+            if s == 0:
+                value, weight = _hit_emitter(scene, cam, t, light, ratios, ones, tag, param)
+            elif s == 1:
+                value, weight, traced = _next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param)
+                rays += traced
+            else:
+                value, weight, traced = _connect(scene, light, s, cam, t, stack, ratios, ones, tag, param)
+                rays += traced
+            if weight <= 0.0:
+                continue
+            weighted = vec.scale(value, weight)
+            total = vec.add(total, weighted)
+            if depth <= debug_depth and vec.is_finite(weighted):
+                index = strategy_index(s, t)
+                _debug_add(debug_weighted, index, row, col, weighted)
+                _debug_add(debug_unweighted, index, row, col, value)
+    return total, rays, dropped
+
+
+@jit
+def render_pass(scene, seed, sample_start, n_samples, tag, param, light_only, total, total_sq, count,
+                block_splats, bad, rays, debug_depth, debug_weighted, debug_unweighted, debug_splat_weighted,
+                debug_splat_unweighted):
+    """Add samples ``sample_start ..`` of every pixel: camera side to the film, splats to ``block_splats``.
+
+    ``block_splats`` is [B, H, W, 3] (B fixed blocks of consecutive pixels); the debug arrays
+    are [S, H, W, 3] and [B, S, H, W, 3] with S = ``strategy_count(debug_depth)`` (S = 0 when
+    ``debug_depth = 0``). ``bad`` / ``rays`` count per pixel.
+    """
+    _render_pass_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
+                          scene.max_depth, scene.rr_depth, seed, sample_start, n_samples, tag, param, light_only,
+                          total, total_sq, count, block_splats, bad, rays, debug_depth, debug_weighted,
+                          debug_unweighted, debug_splat_weighted, debug_splat_unweighted)
+
+
+@parallel_jit
+def _render_pass_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, seed, sample_start,
+                          n_samples, tag, param, light_only, total, total_sq, count, block_splats, bad, rays,
+                          debug_depth, debug_weighted, debug_unweighted, debug_splat_weighted,
+                          debug_splat_unweighted):
+    # numba's parallel loops take flat tuples only: the scene is rebuilt inside the loop
+    width = camera.width
+    n_pixels = width * camera.height
+    n_blocks = block_splats.shape[0]
+    per_block = (n_pixels + n_blocks - 1) // n_blocks
+    for b in prange(n_blocks):
+        scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
+        stack = new_stack()
+        cam, light, nee = new_subpath(), new_subpath(), np.zeros((1, N_FIELDS))
+        ratios = np.zeros(2 * MAX_VERTICES + 2)
+        ones = np.ones(2 * MAX_VERTICES + 2)
+        splat = block_splats[b:b + 1]
+        splat_weighted, splat_unweighted = debug_splat_weighted[b], debug_splat_unweighted[b]
+        for pixel in range(b * per_block, min(n_pixels, (b + 1) * per_block)):
+            row, col = pixel // width, pixel % width
+            for s in range(sample_start, sample_start + n_samples):
+                key = sample_key(seed, pixel, s)
+                value, traced, dropped = trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack,
+                                                      tag, param, light_only, splat, debug_depth, debug_weighted,
+                                                      debug_unweighted, splat_weighted, splat_unweighted)
+                rays[pixel] += traced
+                bad[pixel] += dropped
+                if not add_sample(total, total_sq, count, row, col, value):
+                    bad[pixel] += 1
+                    add_sample(total, total_sq, count, row, col, _BLACK)
