@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 
 from renderer.kernels import camera as C
+from renderer.kernels import lights, vec
+from renderer.kernels.bvh import any_hit, new_stack
+from renderer.kernels.data import prepare_scene
+from renderer.kernels.geometry import offset_origin
 from renderer.kernels.jit import jit
-from tests.renderer.handmade import lookat_camera
+from renderer.kernels.rng import sample_key, uniform
+from renderer.render import render
+from tests.renderer.handmade import cornell_box, lookat_camera
 
 CAM = lookat_camera((1.0, 2.0, 3.0), (-0.5, 0.3, -1.0), (0.1, 1.0, 0.2), 50.0, 32, 24)
 DATA = C.camera_data(CAM)
@@ -98,3 +104,52 @@ def test_bad_cameras_are_rejected():
         C.camera_data(bad)
     with pytest.raises(ValueError, match="fov"):
         C.camera_data(CAM._replace(fov_x=4.0))
+
+
+@jit
+def _light_trace_direct(scene, n_paths, splat, splat_sq):
+    """Light tracing of emitters seen directly (BDPT's s = 1, t = 1): per light path a point
+    on the lights, connected to the camera, splatted with the film-normalised importance."""
+    stack = new_stack()
+    cam = scene.camera
+    origin = (cam.frame[0, 0], cam.frame[0, 1], cam.frame[0, 2])
+    direction = (cam.frame[3, 0], cam.frame[3, 1], cam.frame[3, 2])
+    for i in range(n_paths):
+        key = sample_key(9, 0, i)
+        tri, p, n_g, n_s, pdf_a = lights.sample_light_point(scene, uniform(key, 0), uniform(key, 1), uniform(key, 2))
+        ok, row, col, d, r = C.camera_project(cam, p)
+        if not ok:
+            continue
+        to_camera = vec.neg(d)
+        le = lights.emitted(scene.emitters.radiance, scene.mesh.emitter[tri], n_s, to_camera)
+        if vec.is_black(le):
+            continue
+        start = offset_origin(p, n_g, to_camera)
+        if any_hit(scene.bvh, start, to_camera, 0.0, r * (1.0 - 1e-6), stack):
+            continue
+        g = vec.dot(d, direction) * abs(vec.dot(n_g, to_camera)) / (r * r)
+        w = C.camera_importance(cam, d) * g / pdf_a
+        for k in range(3):
+            splat[row, col, k] += le[k] * w
+            splat_sq[row, col, k] += (le[k] * w) ** 2
+
+
+def test_light_tracing_with_the_importance_reproduces_the_directly_seen_light():
+    # the path tracer at max_depth 1 shows emitters as seen; connecting light points to the
+    # camera with We must give the same image after the film's W * H / n_paths scale
+    scene = cornell_box(24, 24)._replace(max_depth=1)  # seen from below, the light fills the view
+    scene = scene._replace(camera=lookat_camera((0.0, 0.7, 0.01), (0.0, 1.0, 0.01), (0, 0, -1), 70.0, 24, 24))
+    kernel_scene, _ = prepare_scene(scene)
+    n_paths = 2_000_000
+    splat = np.zeros((24, 24, 3))
+    splat_sq = np.zeros((24, 24, 3))
+    _light_trace_direct(kernel_scene, n_paths, splat, splat_sq)
+    scale_factor = 24 * 24 / n_paths
+    light_image = splat * scale_factor
+    light_var = (splat_sq / n_paths - (splat / n_paths) ** 2) / n_paths * (24 * 24) ** 2
+    camera_image = render(kernel_scene, spp=4096, progress=False)
+    assert (camera_image.image > 0).mean() > 0.3
+    se = np.sqrt(light_var + camera_image.variance)
+    z = (light_image - camera_image.image) / np.where(se > 0, se, 1.0)
+    assert np.abs(z).max() < 6.5, np.abs(z).max()  # 1728 pixel-channels x 8e-11: false failure < 2e-7
+    assert light_image.sum() == pytest.approx(camera_image.image.sum(), rel=0.01)
