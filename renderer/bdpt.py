@@ -50,6 +50,8 @@ class BDPT:
         self.kernel_scene = kernel_scene
         self.heuristic = heuristic
         self.tag, self.param = HEURISTICS[heuristic]
+        if light_only not in (True, False):  # also 0 and 1, as the command line's --option gives them
+            raise ValueError(f"bdpt: light_only must be true or false (1 or 0), got {light_only!r}")
         self.light_only = bool(light_only)
         self.debug_depth = int(debug_depth)
         cam = kernel_scene.camera

@@ -51,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     render.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                         help="an option of the technique, e.g. --option patches=25000 (repeatable)")
+    render.add_argument("--debug-strategies", metavar="DIR",
+                        help="bdpt: write the image of every (s, t) strategy, weighted and unweighted, as EXR into DIR")
     render.set_defaults(handler=render_command)
 
     info = commands.add_parser("info", help="describe a scene: counts, bounds, materials, emitters")
@@ -115,6 +117,8 @@ def render_command(args: argparse.Namespace) -> int:
         _check_output(target)
     scene = load_scene(path)
     options = technique_options(args.option)
+    if args.debug_strategies:
+        options["debug_strategies"] = args.debug_strategies
     result = render_module.render(scene, technique=args.technique, spp=args.spp, seconds=args.time, seed=args.seed,
                                   progress=not args.quiet, **options)
     if result.spp == 0:

@@ -199,3 +199,20 @@ def test_seeds_change_the_noise_not_the_expectation():
     b = render(cornell_box(16, 16), technique="bdpt", spp=2, seed=2, progress=False)
     assert not np.array_equal(a.image, b.image)
     assert hashlib.sha256(a.image.tobytes()).hexdigest() != hashlib.sha256(b.image.tobytes()).hexdigest()
+
+
+def test_command_line_writes_the_strategy_images(tmp_path, capsys):
+    from renderer.cli import main
+
+    scene = ROOT / "renderer" / "scenes" / "cornell-box" / "scene.xml"
+    output = tmp_path / "image.exr"
+    debug = tmp_path / "strategies"
+    debug.mkdir()
+    code = main(["render", str(scene), "--technique", "bdpt", "--spp", "1", "-q", "-o", str(output),
+                 "--debug-strategies", str(debug), "--option", "debug_depth=2"])
+    assert code == 0 and output.is_file()
+    assert sorted(p.name for p in debug.iterdir()) == sorted(
+        f"s{s}_t{t}_{kind}.exr" for s, t in strategies(2) for kind in ("weighted", "unweighted"))
+    assert main(["render", str(scene), "--technique", "path", "--spp", "1", "-q", "-o", str(output),
+                 "--debug-strategies", str(debug)]) == 2
+    assert "unknown options" in capsys.readouterr().err
