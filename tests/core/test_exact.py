@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, find, given, settings
+from hypothesis import HealthCheck, Phase, find, given, settings
 
 from misseries import (
     Balance, Cutoff, ExactProblem, Maximum, OptimalPerTerm, PerTerm, Power, Prefix, SeedPathLevel,
@@ -54,8 +54,9 @@ def test_seed_heuristic_is_biased_on_generated_problems():
         result = ExactProblem(problem.series, problem.techniques).moments(SeedPathLevel(), problem.counts)
         return abs(result.bias) > 1e-3 * (1 + abs(result.value))
 
-    found = find(discrete_problems(min_techniques=2), biased,
-                 settings=settings(max_examples=2000, database=None, suppress_health_check=list(HealthCheck)))
+    search = settings(max_examples=2000, database=None, phases=[Phase.generate],
+                      suppress_health_check=list(HealthCheck))
+    found = find(discrete_problems(min_techniques=2), biased, settings=search)
     result = ExactProblem(found.series, found.techniques).moments(SeedPathLevel(), found.counts)
     assert result.covered and abs(result.bias) > 1e-3
     with pytest.raises(AssertionError, match="biased"):

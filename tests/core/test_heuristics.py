@@ -112,3 +112,18 @@ def test_bad_parameters():
         Cutoff(1.5)
     with pytest.raises(ValueError, match="order"):
         prefix_weights(np.ones((1, 1, 1)), np.ones(1), 0)
+
+
+@settings(max_examples=40)
+@given(pdf_arrays(), st.data())
+def test_seed_weights_sum_to_one_on_every_path(case, data):
+    pdfs, counts = case
+    n, depth = pdfs.shape[1:]
+    length = np.array(data.draw(st.lists(st.integers(1, depth), min_size=n, max_size=n)))
+    terms = np.array(data.draw(st.lists(st.floats(-3, 3), min_size=n * depth, max_size=n * depth))).reshape(n, depth)
+    alive = np.arange(depth) < length[:, None]
+    pdfs = np.where(alive, np.maximum(pdfs, 1e-3), 0.0)  # drawn paths have positive densities
+    terms = np.where(alive, terms, 0.0)
+    w = seed_path_weights(pdfs, terms, counts, length)
+    assert np.all(w >= 0)
+    np.testing.assert_allclose(w.sum(axis=0), 1.0, rtol=1e-12)

@@ -49,3 +49,30 @@ def test_bad_input_names_the_parameter():
         series.terms(_batch([[0.25]], [1], dtype=float))
     with pytest.raises(ValueError, match="level"):
         TabulatedSeries([[1.0]]).domain(2)
+
+
+def test_linear_system_with_markov_walks():
+    """Exact on a truncated system; z-test (false failure 1e-6) on the unbounded one."""
+    from misseries import (
+        Balance, ExactProblem, Histogram, HistogramSurvival, HistogramTransition, MultiSampleEstimator, PerTerm,
+        RandomWalk,
+    )
+    from misseries.testing import assert_z_test
+
+    rng = np.random.default_rng(12)
+    A = rng.random((3, 3)) * 0.3
+    b, h = rng.random(3) + 0.1, rng.random(3) + 0.1
+    domain = FiniteSet(3)
+
+    def walk(depth, survival):
+        return RandomWalk(domain, Histogram(domain, [1.0, 2.0, 1.0]), HistogramTransition(domain, A + 0.05),
+                          HistogramSurvival(domain, survival), depth=depth)
+
+    truncated = LinearSystemSeries(A, b, h, depth=3)
+    exact = ExactProblem(truncated, [walk(3, [0.6, 0.5, 0.7]), walk(3, [0.9, 0.2, 0.4])])
+    result = exact.moments(PerTerm(Balance()), [2, 3])
+    assert result.expectation == pytest.approx(truncated.exact_value, rel=1e-12)
+    unbounded = LinearSystemSeries(A, b, h)
+    estimate = MultiSampleEstimator(unbounded, [walk(None, [0.6, 0.5, 0.7]), walk(None, [0.9, 0.2, 0.4])],
+                                    PerTerm(Balance()), [20_000, 20_000]).run(4)
+    assert_z_test(estimate.value, estimate.standard_error, unbounded.exact_value)
