@@ -306,18 +306,26 @@ def gather_sample(scene, eye, s, density, d_in):
                                   vec.row(eye.normal_s, s), vec.row(eye.to_eye, s), from_light)
     if cos_g <= 0.0:
         return vec.row(eye.emission, s), zero, zero, zero
-    values = np.zeros(density.shape[2])
-    for k in range(3):
-        v, wk = eye.vertex[s, k], eye.vertex_weight[s, k]
-        for c in range(density.shape[2]):
-            values[c] += wk * density[v, side, c]
     g = cos_s / cos_g
-    radiance = vec.add(vec.row(eye.emission, s), vec.scale(vec.mul(f, (values[0], values[1], values[2])), TWO_PI * g))
+    incoming = _interpolate(eye, s, density, side, 0)
+    radiance = vec.add(vec.row(eye.emission, s), vec.scale(vec.mul(f, incoming), TWO_PI * g))
     if density.shape[2] < ALL_CHANNELS:
         return radiance, vec.scale(f, cos_s), zero, zero
-    i1 = vec.scale((values[3], values[4], values[5]), 1.0 / cos_g)
-    i2 = vec.scale((values[6], values[7], values[8]), 1.0 / cos_g)
+    i1 = vec.scale(_interpolate(eye, s, density, side, 3), 1.0 / cos_g)
+    i2 = vec.scale(_interpolate(eye, s, density, side, 6), 1.0 / cos_g)
     return radiance, vec.scale(f, cos_s), i1, i2
+
+
+@jit
+def _interpolate(eye, s, density, side, first):
+    """Gouraud value of channels ``first .. first + 2`` at eye sample ``s``."""
+    v0, v1, v2 = eye.vertex[s, 0], eye.vertex[s, 1], eye.vertex[s, 2]
+    w0, w1, w2 = eye.vertex_weight[s, 0], eye.vertex_weight[s, 1], eye.vertex_weight[s, 2]
+    return (
+        w0 * density[v0, side, first] + w1 * density[v1, side, first] + w2 * density[v2, side, first],
+        w0 * density[v0, side, first + 1] + w1 * density[v1, side, first + 1] + w2 * density[v2, side, first + 1],
+        w0 * density[v0, side, first + 2] + w1 * density[v1, side, first + 2] + w2 * density[v2, side, first + 2],
+    )
 
 
 @jit
