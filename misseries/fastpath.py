@@ -33,6 +33,15 @@ def _pack(tables):
     transition_cdf = np.ones((k, rows.max(), bins.max()))
     transition_density = np.zeros((k, rows.max(), bins.max()))
     survival = np.zeros((k, survival_rows.max()))
+    step_rows = np.array([np.lcm(r, s) for r, s in zip(rows, survival_rows)], dtype=np.int64)
+    step_density = np.zeros((k, step_rows.max(), bins.max()))
+    for i, t in enumerate(tables):
+        fine = np.arange(step_rows[i])
+        # the same double products as survival * transition density in the kernels
+        step_density[i, : step_rows[i], : bins[i]] = (
+            t["survival"][fine * survival_rows[i] // step_rows[i], None]
+            * t["transition_density"][fine * rows[i] // step_rows[i]]
+        )
     for i, t in enumerate(tables):
         start_cdf[i, : start_bins[i]] = t["start_cdf"]
         start_density[i, : start_bins[i]] = t["start_density"]
@@ -44,6 +53,9 @@ def _pack(tables):
         start_density=start_density, transition_cdf=transition_cdf.reshape(k * rows.max(), bins.max()), transition_density=transition_density,
         rows=rows, bins=bins, survival=survival, survival_rows=survival_rows,
         depth=np.array([t["depth"] for t in tables], dtype=np.int64),
+        step_density=step_density, step_rows=step_rows,
+        start_width=np.array([(t["high"] - t["low"]) / n for t, n in zip(tables, start_bins)]),
+        bin_width=np.array([(t["high"] - t["low"]) / n for t, n in zip(tables, bins)]),
     )
 
 
@@ -75,13 +87,13 @@ def fused_plan(series, techniques, weighting):
         from misseries.kernels.fused import build
         from misseries.kernels.weights import OWN_DENSITY_ZERO
 
-        kernel = build(series.source, series.kernel, series.response, tag)
+        kernel = build(series.source, series.kernel, series.response, tag, low, high, mode, order)
         out = np.empty(int(n))
         p = packed
-        code = kernel(int(n), rng, int(own), low, high, False, p["start_survival"], p["start_cdf"], p["start_bins"],
+        code = kernel(int(n), rng, int(own), p["start_survival"], p["start_cdf"], p["start_bins"],
                       p["start_density"], p["transition_cdf"], p["transition_density"], p["rows"], p["bins"],
-                      p["survival"], p["survival_rows"], p["depth"], np.asarray(counts, dtype=float), mode,
-                      float(param), order, out)
+                      p["survival"], p["survival_rows"], p["depth"], p["step_density"], p["step_rows"],
+                      p["start_width"], p["bin_width"], np.asarray(counts, dtype=float), float(param), out)
         if code == OWN_DENSITY_ZERO:
             raise ValueError(f"techniques[{own}] drew a path whose own prefix density is zero")
         return out

@@ -1,11 +1,11 @@
 """Mergeable accumulators: exact sums, so batches combine to the same bits in any order.
 
 An :class:`Accumulator` keeps, per technique, the number of samples and the *exact* sums of
-the per-sample estimates ``F`` and of their squares (Shewchuk partials, squares split
-exactly with Dekker's product; :mod:`misseries.kernels.sums`). Two accumulators merge by
-folding partials, so results computed in other processes, or in another batch order, give
+the per-sample estimates ``F`` and of their rounded squares ``fl(F^2)``, in a fixed-point
+superaccumulator (:mod:`misseries.kernels.sums`). Two accumulators merge by integer
+addition, so results computed in other processes, or in another batch order, give
 bit-identical means and variances: every reported number is a correctly rounded function of
-exact sums (``math.fsum`` of the partials).
+exact sums.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ class ExactSum:
         self._pending = 0
 
     def add(self, values, squares: bool = False) -> None:
-        """Add ``values`` (or their exact squares); non-finite values are refused."""
+        """Add ``values`` (or their rounded squares); non-finite values are refused."""
         from misseries.kernels.sums import add_values
 
         values = np.ascontiguousarray(values, dtype=float).reshape(-1)

@@ -29,19 +29,23 @@ SEED_PATH = 1
 _BUILT: dict = {}
 
 
-def build(source, kernel, response, tag: int):
-    """The fused kernel for these three numba functions and heuristic ``tag`` (memoized)."""
-    key = (source, kernel, response, tag)
+def build(source, kernel, response, tag: int, low: float, high: float, mode: int, order: int):
+    """The fused kernel for these numba functions, heuristic ``tag``, interval ``[low, high]``,
+    weighting ``mode`` and prefix ``order`` (memoized; they are compile-time constants)."""
+    key = (source, kernel, response, tag, float(low), float(high), int(mode), int(order))
     if key not in _BUILT:
-        _BUILT[key] = _make(source, kernel, response, weight_function(tag))
+        _BUILT[key] = _make(source, kernel, response, weight_function(tag), float(low), float(high), int(mode),
+                            int(order))
     return _BUILT[key]
 
 
-def _make(source, kernel, response, weight):
+def _make(source, kernel, response, weight, low, high, mode, order):
+    discrete = False
+
     @njit(nogil=True, cache=False, error_model="numpy")
-    def fused(n, rng, own, low, high, discrete, start_survival, start_cdf, start_bins, start_density,
+    def fused(n, rng, own, start_survival, start_cdf, start_bins, start_density,
               transition_cdf, transition_density, rows, bins, survival, survival_rows, depth,
-              counts, mode, param, order, out):
+              step_density, step_rows, start_width, bin_width, counts, param, out):
         k = counts.shape[0]
         max_rows = transition_density.shape[1]
         pdf = np.empty(k)
@@ -52,7 +56,7 @@ def _make(source, kernel, response, weight):
             out[a] = 0.0
             if not rng.random() < start_survival[own]:
                 continue
-            x = _draw_row(start_cdf, own, start_bins[own], low, high, discrete, rng)
+            x = _draw_row(start_cdf, own, start_bins[own], start_width[own], low, rng)
             inside = _inside(x, low, high, discrete)
             for m in range(k):
                 pdf[m] = start_survival[m] * start_density[m, _bin_of(x, low, high, discrete, start_bins[m])] if inside else 0.0
@@ -70,12 +74,12 @@ def _make(source, kernel, response, weight):
                         at_order[m] = pdf[m]
                 if value != 0.0:
                     if mode == PER_TERM:
-                        for m in range(k):
-                            if order == 0 or count <= order:
-                                column[m] = pdf[m]
-                            else:
+                        if order == 0 or count <= order:
+                            total += weight(pdf, counts, own, param) * value / own_pdf
+                        else:
+                            for m in range(k):
                                 column[m] = at_order[m] if pdf[m] > 0.0 else 0.0
-                        total += weight(column, counts, own, param) * value / own_pdf
+                            total += weight(column, counts, own, param) * value / own_pdf
                     else:
                         for m in range(k):
                             if pdf[m] > 0.0:
@@ -88,14 +92,14 @@ def _make(source, kernel, response, weight):
                 if not rng.random() < survival[own, _bin_of(x, low, high, discrete, survival_rows[own])]:
                     break
                 row = _bin_of(x, low, high, discrete, rows[own])
-                y = _draw_row(transition_cdf, own * max_rows + row, bins[own], low, high, discrete, rng)
+                y = _draw_row(transition_cdf, own * max_rows + row, bins[own], bin_width[own], low, rng)
                 y_inside = _inside(y, low, high, discrete)
                 for m in range(k):
                     factor = 0.0
                     if pdf[m] > 0.0 and y_inside and (depth[m] == 0 or count < depth[m]):
-                        factor = (survival[m, _bin_of(x, low, high, discrete, survival_rows[m])]
-                                  * transition_density[m, _bin_of(x, low, high, discrete, rows[m]),
-                                                       _bin_of(y, low, high, discrete, bins[m])])
+                        # survival times transition density, tabulated on a common row partition
+                        factor = step_density[m, _bin_of(x, low, high, discrete, step_rows[m]),
+                                              _bin_of(y, low, high, discrete, bins[m])]
                     pdf[m] *= factor
                 throughput *= kernel(x, y)
                 x = y

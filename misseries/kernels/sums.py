@@ -7,7 +7,8 @@ pieces below ``2^32``, so a chunk takes ``2^28`` pieces before :func:`normalize`
 propagate carries.
 Integer addition is associative: the chunks after normalization, and the correctly rounded
 value read from them, do not depend on the order in which values arrive or accumulators
-merge. Squares are added exactly as ``hi + lo`` (Dekker's product).
+merge. Squares are added as their rounded values ``fl(x * x)``: a deterministic function of
+each value, so sums of squares too are independent of order and merge exactly.
 """
 
 from __future__ import annotations
@@ -54,28 +55,23 @@ def _flush(chunks, bins):
 
 @jit
 def add_values(chunks, pending, values, squares):
-    """Add ``values`` (or their exact squares) to ``chunks``; returns the adds since the last normalize.
+    """Add ``values`` (or their rounded squares ``fl(x * x)``) to ``chunks``; returns the adds since
+    the last normalize.
 
     Values are first summed per binary exponent in 64-bit integers (``2^9`` mantissas of 53
     bits fit), then flushed into the chunks: about one integer addition per value.
     """
-    if squares:
-        parts = np.empty(2 * values.shape[0])
-        for i in range(values.shape[0]):
-            x = values[i]
-            square = x * x
-            split = 134217729.0 * x
-            high = split - (split - x)
-            low = x - high
-            parts[2 * i] = square
-            parts[2 * i + 1] = ((high * high - square) + 2.0 * high * low) + low * low
-    else:
-        parts = values
-    bits = parts.view(np.int64)
+    scratch = np.empty(1)
+    scratch_bits = scratch.view(np.int64)
+    bits = values.view(np.int64)
     bins = np.zeros(2048, dtype=np.int64)
     in_bins = 0
-    for i in range(bits.shape[0]):
-        word = bits[i]
+    for i in range(values.shape[0]):
+        if squares:
+            scratch[0] = values[i] * values[i]
+            word = scratch_bits[0]
+        else:
+            word = bits[i]
         exponent = (word >> 52) & 0x7FF
         mantissa = word & 0xFFFFFFFFFFFFF
         if exponent > 0:

@@ -64,10 +64,11 @@ def _draw(cdf, low, high, discrete, rng):
 
 
 @inline_jit
-def _draw_row(cdf, row, bins, low, high, discrete, rng):
-    """:func:`_draw` from row ``row`` (first ``bins`` cells) of a 2-D cumulative table."""
+def _draw_row(cdf, row, bins, width, low, rng):
+    """:func:`_draw` on an interval from row ``row`` (first ``bins`` cells) of a 2-D cumulative
+    table; ``width = (high - low) / bins`` is passed in, the same double :func:`_draw` computes."""
     cell = 0 if bins == 1 else _cell_in_row(cdf, row, bins, rng.random())
-    return _position(cell, bins, low, high, discrete, rng)
+    return low + (cell + rng.random()) * width
 
 
 @inline_jit

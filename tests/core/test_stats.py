@@ -18,7 +18,7 @@ def test_exact_sum_is_the_correctly_rounded_exact_sum(values):
     total.add(values)
     squares.add(values, squares=True)
     assert total.value == math.fsum(values)
-    assert squares.value == float(sum((Fraction(v) ** 2 for v in values), Fraction(0)))
+    assert squares.value == float(sum((Fraction(v * v) for v in values), Fraction(0)))
 
 
 def test_exact_sum_handles_subnormals_cancellation_and_range():
