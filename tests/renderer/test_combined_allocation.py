@@ -1,0 +1,142 @@
+"""Per-pixel allocation (misseries.allocation.pixels): KKT, grid, generic solvers, rounding."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from misseries.allocation import AllocationProblem, kkt_residual, solve
+from misseries.allocation.pixels import (
+    PixelAllocation,
+    PixelVarianceModel,
+    round_pixel_counts,
+    solve_pixels,
+    water_fill,
+)
+
+seeds = st.integers(0, 2**32 - 1)
+
+
+def random_model(seed, pixels, zeros=False):
+    rng = np.random.default_rng(seed)
+    a = rng.lognormal(0.0, 1.5, pixels)
+    b = rng.lognormal(0.0, 1.5, pixels)
+    if zeros:
+        a[rng.random(pixels) < 0.3] = 0.0
+        b[(rng.random(pixels) < 0.3) & (a > 0)] = 0.0
+    q = rng.uniform(0.1, 2.0, pixels)
+    costs = rng.uniform(0.1, 3.0, 2)
+    return PixelVarianceModel(a, b, q), costs
+
+
+def problem_of(model, costs, budget):
+    return AllocationProblem(model, np.append(np.full(model.pixel_count, costs[0]), costs[1]), budget)
+
+
+@settings(max_examples=40)
+@given(seed=seeds, pixels=st.integers(1, 40), zeros=st.booleans())
+def test_exact_solution_satisfies_kkt_and_spends_the_budget(seed, pixels, zeros):
+    model, costs = random_model(seed, pixels, zeros)
+    budget = 100.0
+    found = solve_pixels(model, costs[0], costs[1], budget)
+    spent = costs[0] * found.sampler_counts.sum() + costs[1] * found.iterations
+    assert spent == pytest.approx(budget, rel=1e-9)
+    assert np.all(found.sampler_counts >= 0) and found.iterations >= 0
+    problem = problem_of(model, costs, budget)
+    shares = problem.costs * found.counts / budget
+    assert kkt_residual(problem, shares, active_tolerance=1e-6) < 1e-4
+
+
+@settings(max_examples=30)
+@given(seed=seeds, pixels=st.integers(1, 2))
+def test_no_worse_than_a_grid_over_the_simplex(seed, pixels):
+    model, costs = random_model(seed, pixels)
+    budget = 10.0
+    found = solve_pixels(model, costs[0], costs[1], budget)
+    grid = solve(problem_of(model, costs, budget), "grid", grid_resolution=400 if pixels == 1 else 120)
+    assert found.variance <= grid.variance * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("method", ["projected-gradient", "slsqp", "mma"])
+def test_generic_solvers_agree_with_the_exact_one(method):
+    model, costs = random_model(7, 12)
+    budget = 50.0
+    exact = solve_pixels(model, costs[0], costs[1], budget)
+    generic = solve(problem_of(model, costs, budget), method, max_evaluations=20000)
+    assert generic.variance >= exact.variance * (1 - 1e-9)
+    assert generic.variance == pytest.approx(exact.variance, rel=1e-4)
+
+
+def test_water_filling_has_the_closed_form_without_an_iteration():
+    """With M = 0 the optimum is n_p proportional to sqrt(q_p / a_p) (Lagrange)."""
+    a = np.array([1.0, 4.0, 0.25])
+    q = np.array([1.0, 1.0, 2.0])
+    model = PixelVarianceModel(a, np.zeros(3), q)
+    n = water_fill(model, 0.0, 30.0, 2.0)
+    expected = np.sqrt(q / a) / np.sqrt(q / a).sum() * 15.0
+    np.testing.assert_allclose(n, expected, rtol=1e-12)
+
+
+def test_pixels_the_iteration_serves_well_get_no_samples():
+    """A pixel where the iteration is far more precise gets n_p = 0 (below its breakpoint)."""
+    model = PixelVarianceModel([1.0, 1.0], [1e-6, 1e3])
+    found = solve_pixels(model, 1.0, 1.0, 100.0)
+    assert found.sampler_counts[1] == 0.0
+    assert found.sampler_counts[0] > 0 and found.iterations > 0
+
+
+def test_gradient_matches_finite_differences():
+    model, _ = random_model(3, 6)
+    counts = np.random.default_rng(1).uniform(0.5, 3.0, 7)
+    value, gradient = model.value_and_gradient(counts)
+    step = 1e-6
+    for i in range(7):
+        e = np.zeros(7)
+        e[i] = step
+        numeric = (model.value(counts + e) - model.value(counts - e)) / (2 * step)
+        assert gradient[i] == pytest.approx(numeric, rel=1e-5)
+
+
+def test_uncovered_pixels_leave_the_objective_and_unreached_ones_make_it_infinite():
+    model = PixelVarianceModel([0.0, 1.0], [0.0, 0.0])
+    assert model.value([0.0, 2.0, 0.0]) == pytest.approx(0.5)
+    assert model.value([1.0, 0.0, 5.0]) == np.inf
+    assert not np.all(np.isfinite(model.value_and_gradient([1.0, 0.0, 5.0])[1]))
+
+
+@settings(max_examples=40)
+@given(seed=seeds, pixels=st.integers(1, 50))
+def test_rounding_keeps_the_budget(seed, pixels):
+    model, costs = random_model(seed, pixels)
+    budget = float(np.random.default_rng(seed).uniform(5.0, 200.0))
+    found = solve_pixels(model, costs[0], costs[1], budget)
+    n, m = round_pixel_counts(found, costs[0], costs[1], budget)
+    assert n.dtype.kind == "i" and np.all(n >= 0) and m >= 0
+    spent = costs[0] * n.sum() + costs[1] * m
+    assert spent <= budget * (1 + 1e-12)
+    assert spent > budget - costs[0] - costs[1]
+    assert np.all(np.abs(n - found.sampler_counts) < 1.0 + 1e-9)
+
+
+def test_rounding_of_an_exact_integer_allocation_is_the_identity():
+    allocation = PixelAllocation(np.array([2.0, 0.0, 3.0]), 4.0, 1.0)
+    n, m = round_pixel_counts(allocation, 1.0, 2.0, 13.0)
+    assert n.tolist() == [2, 0, 3] and m == 4
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(precision_sampler=[1.0, -1.0], precision_iteration=[1.0, 1.0]), "precision_sampler"),
+    (dict(precision_sampler=[1.0, 1.0], precision_iteration=[1.0]), "precision_iteration"),
+    (dict(precision_sampler=[1.0], precision_iteration=[1.0], importance=[np.nan]), "importance"),
+])
+def test_bad_input_names_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        PixelVarianceModel(**kwargs)
+
+
+def test_bad_costs_and_an_empty_model_are_refused():
+    model = PixelVarianceModel([1.0], [1.0])
+    with pytest.raises(ValueError, match="cost_iteration"):
+        solve_pixels(model, 1.0, 0.0, 1.0)
+    with pytest.raises(ValueError, match="no pixel"):
+        solve_pixels(PixelVarianceModel([0.0], [0.0]), 1.0, 1.0, 1.0)
