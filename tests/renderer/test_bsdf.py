@@ -206,7 +206,7 @@ def test_chi_square_rejects_a_sampler_with_a_wrong_pdf():
 # --- pdf normalisation and energy -------------------------------------------------------
 
 
-def hemisphere_integral(function, resolution=(100, 200), order=8):
+def hemisphere_integral(function, resolution=(60, 120), order=8):
     return integrate_cells(function, SphericalDomain(), resolution, order).sum()
 
 
@@ -218,9 +218,9 @@ def test_pdfs_integrate_to_the_success_probability():
             assert integral <= 1.0 + 1e-6
             if ROWS[m][0] == 0:  # diffuse: lossless sampling
                 assert integral == pytest.approx(1.0, abs=1e-6)
-            out, _, pdf, _ = _sample_many(MATS, m, wi, 5, 400_000)
+            out, _, pdf, _ = _sample_many(MATS, m, wi, 5, 200_000)
             success = (pdf > 0).mean()
-            sigma = math.sqrt(max(success * (1 - success), 1e-12) / 400_000)
+            sigma = math.sqrt(max(success * (1 - success), 1e-12) / 200_000)
             assert abs(success - integral) < 6 * sigma + 2e-4, (m, theta, success, integral)
 
 

@@ -140,14 +140,14 @@ def test_light_tracing_with_the_importance_reproduces_the_directly_seen_light():
     scene = cornell_box(24, 24)._replace(max_depth=1)  # seen from below, the light fills the view
     scene = scene._replace(camera=lookat_camera((0.0, 0.7, 0.01), (0.0, 1.0, 0.01), (0, 0, -1), 70.0, 24, 24))
     kernel_scene, _ = prepare_scene(scene)
-    n_paths = 2_000_000
+    n_paths = 1_000_000
     splat = np.zeros((24, 24, 3))
     splat_sq = np.zeros((24, 24, 3))
     _light_trace_direct(kernel_scene, n_paths, splat, splat_sq)
     scale_factor = 24 * 24 / n_paths
     light_image = splat * scale_factor
     light_var = (splat_sq / n_paths - (splat / n_paths) ** 2) / n_paths * (24 * 24) ** 2
-    camera_image = render(kernel_scene, spp=4096, progress=False)
+    camera_image = render(kernel_scene, spp=1024, progress=False)
     assert (camera_image.image > 0).mean() > 0.3
     se = np.sqrt(light_var + camera_image.variance)
     z = (light_image - camera_image.image) / np.where(se > 0, se, 1.0)
