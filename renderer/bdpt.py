@@ -71,8 +71,14 @@ class BDPT:
         """Compile (or load from the cache) the kernels with a pass of zero samples."""
         self.render_pass(Film(self.width, self.height), 0, 0, 0)
 
-    def render_pass(self, film: Film, seed: int, sample_start: int, n_samples: int) -> int:
-        """Add ``n_samples`` samples per pixel (and as many light paths) to ``film``; returns rays traced."""
+    def render_pass(self, film: Film, seed: int, sample_start: int, n_samples: int, sample_terms=None,
+                    sample_seed=None) -> int:
+        """Add ``n_samples`` samples per pixel (and as many light paths) to ``film``; returns rays traced.
+
+        ``sample_terms`` [H * W, n_samples, D, 3] and ``sample_seed`` [H * W, n_samples, 4], when
+        given (zeroed), receive each sample's camera-side estimates by path length and its seed
+        sums (:func:`renderer.kernels.bdpt.trace_sample`; used by :mod:`renderer.adapters.bdpt`).
+        """
         if (film.height, film.width) != (self.height, self.width):
             raise ValueError(f"bdpt: film is {film.width}x{film.height}, the camera {self.width}x{self.height}")
         n_pixels = self.width * self.height
@@ -82,10 +88,15 @@ class BDPT:
         if self.debug_depth:
             self._debug_splat_weighted[...] = 0.0
             self._debug_splat_unweighted[...] = 0.0
+        if sample_terms is None:
+            sample_terms, sample_seed = np.zeros((0, 0, 0, 3)), np.zeros((0, 0, 4))
+        elif sample_terms.shape[:2] != (n_pixels, n_samples) or sample_seed.shape != (n_pixels, n_samples, 4):
+            raise ValueError(f"bdpt: sample_terms must be [{n_pixels}, {n_samples}, D, 3] and sample_seed "
+                             f"[{n_pixels}, {n_samples}, 4]")
         render_pass(self.kernel_scene, np.uint64(seed), int(sample_start), int(n_samples), self.tag, self.param,
                     self.light_only, film.total, film.total_sq, film.count, self._block_splats, bad, rays,
                     self.debug_depth, self.debug_weighted, self.debug_unweighted, self._debug_splat_weighted,
-                    self._debug_splat_unweighted)
+                    self._debug_splat_unweighted, sample_terms, sample_seed)
         film.splat += self._block_splats.sum(axis=0)
         film.light_paths += n_pixels * int(n_samples)
         film.bad_samples += int(bad.sum())

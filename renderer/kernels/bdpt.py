@@ -33,7 +33,7 @@ from numba import prange
 
 from . import vec
 from .bdpt_mis import mis_weight
-from .bdpt_walk import (DELTA, MAT, MAX_VERTICES, N_FIELDS, PDF_FWD, TRI, area_density, camera_nee_dims, camera_subpath,
+from .bdpt_walk import (DELTA, F_COS, MAT, MAX_VERTICES, N_FIELDS, PDF_FWD, TRI, area_density, camera_nee_dims, camera_subpath,
                         geometric_normal, incoming, light_subpath, material, new_subpath, position,
                         shading_normal, throughput)
 from .bsdf import bsdf_eval, bsdf_pdf, has_nondelta
@@ -117,36 +117,39 @@ def _hit_emitter(scene, cam, t, light, ratios, ones, tag, param):
 
 @jit
 def _next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param):
-    """Strategy (1, t): a fresh light point connected to camera vertex ``t - 1``; ``(value, weight, rays)``."""
+    """Strategy (1, t): a light point connected to camera vertex ``t - 1``; ``(value, weight, rays, w_z)``.
+
+    ``w_z`` is the photon-reflection density ``f |cos|`` of the camera vertex towards the light.
+    """
     mats = scene.materials
     z = t - 1
     m = material(cam, z)
     if not has_nondelta(mats, m):
-        return _BLACK, 0.0, 0
+        return _BLACK, 0.0, 0, 0.0
     base = camera_nee_dims(z)
     tri, lp, ln_g, ln_s, pdf_a = sample_light_point(scene, uniform(key, base), uniform(key, base + 1),
                                                     uniform(key, base + 2))
     if tri < 0 or not pdf_a > 0.0:
-        return _BLACK, 0.0, 0
+        return _BLACK, 0.0, 0, 0.0
     zp = position(cam, z)
     to_light = vec.sub(lp, zp)
     dist2 = vec.dot(to_light, to_light)
     if dist2 <= 0.0:
-        return _BLACK, 0.0, 0
+        return _BLACK, 0.0, 0, 0.0
     wl = vec.scale(to_light, 1.0 / math.sqrt(dist2))
     le = emitted(scene.emitters.radiance, scene.mesh.emitter[tri], ln_s, vec.neg(wl))
     if vec.is_black(le):
-        return _BLACK, 0.0, 0
+        return _BLACK, 0.0, 0, 0.0
     wi_local = _local(cam, z, incoming(cam, z))
     wo_local = _local(cam, z, wl)
     f = bsdf_eval(mats, m, wi_local, wo_local)
     if vec.is_black(f):
-        return _BLACK, 0.0, 0
+        return _BLACK, 0.0, 0, 0.0
     g = abs(wo_local[2]) * abs(vec.dot(ln_g, wl)) / dist2
     if g <= 0.0:
-        return _BLACK, 0.0, 0
+        return _BLACK, 0.0, 0, 0.0
     if not _visible(scene, zp, geometric_normal(cam, z), lp, ln_g, stack):
-        return _BLACK, 0.0, 1
+        return _BLACK, 0.0, 1, 0.0
     value = vec.scale(vec.mul(vec.mul(throughput(cam, z), f), le), g / pdf_a)
     # the light point as vertex 0 of a one-vertex light subpath
     for c in range(3):
@@ -162,7 +165,7 @@ def _next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param):
     z_rev_prev = _rev_at_previous(mats, cam, z, wl) if t >= 3 else 0.0
     weight = mis_weight(mats, scene.rr_depth, cam, nee, 1, t, z_rev_last, z_rev_prev, y_rev_last, 0.0,
                         ratios, ones, tag, param)
-    return value, weight, 1
+    return value, weight, 1, _mean(f) * abs(wo_local[2])
 
 
 @jit
@@ -209,30 +212,33 @@ def _to_camera(scene, light, s, cam, stack, ratios, ones, tag, param, light_only
 
 @jit
 def _connect(scene, light, s, cam, t, stack, ratios, ones, tag, param):
-    """Strategy (s >= 2, t >= 2): join ``light[s-1]`` and ``cam[t-1]``; ``(value, weight, rays)``."""
+    """Strategy (s >= 2, t >= 2): join ``light[s-1]`` and ``cam[t-1]``; ``(value, weight, rays, w_zy)``.
+
+    ``w_zy`` is the product of both end points' photon-reflection densities ``f |cos|`` towards the light.
+    """
     mats = scene.materials
     y, z = s - 1, t - 1
     my, mz = material(light, y), material(cam, z)
     if not (has_nondelta(mats, my) and has_nondelta(mats, mz)):
-        return _BLACK, 0.0, 0
+        return _BLACK, 0.0, 0, 0.0
     yp, zp = position(light, y), position(cam, z)
     to_y = vec.sub(yp, zp)
     dist2 = vec.dot(to_y, to_y)
     if dist2 <= 0.0:
-        return _BLACK, 0.0, 0
+        return _BLACK, 0.0, 0, 0.0
     w = vec.scale(to_y, 1.0 / math.sqrt(dist2))  # from z towards y
     z_wi, z_wo = _local(cam, z, incoming(cam, z)), _local(cam, z, w)
     y_wi, y_wo = _local(light, y, incoming(light, y)), _local(light, y, vec.neg(w))
     f_z = bsdf_eval(mats, mz, z_wi, z_wo)
     f_y = bsdf_eval(mats, my, y_wi, y_wo)
     if vec.is_black(f_z) or vec.is_black(f_y):
-        return _BLACK, 0.0, 0
+        return _BLACK, 0.0, 0, 0.0
     y_n_g, z_n_g = geometric_normal(light, y), geometric_normal(cam, z)
     g = abs(z_wo[2]) * abs(vec.dot(y_n_g, w)) / dist2
     if g <= 0.0:
-        return _BLACK, 0.0, 0
+        return _BLACK, 0.0, 0, 0.0
     if not _visible(scene, zp, z_n_g, yp, y_n_g, stack):
-        return _BLACK, 0.0, 1
+        return _BLACK, 0.0, 1, 0.0
     value = vec.scale(vec.mul(vec.mul(throughput(cam, z), f_z), vec.mul(f_y, throughput(light, y))), g)
     z_rev_last = area_density(bsdf_pdf(mats, my, y_wi, y_wo), yp, zp, z_n_g)
     z_rev_prev = _rev_at_previous(mats, cam, z, w) if t >= 3 else 0.0
@@ -240,7 +246,33 @@ def _connect(scene, light, s, cam, t, stack, ratios, ones, tag, param):
     y_rev_prev = _rev_at_previous(mats, light, y, vec.neg(w))
     weight = mis_weight(mats, scene.rr_depth, cam, light, s, t, z_rev_last, z_rev_prev, y_rev_last, y_rev_prev,
                         ratios, ones, tag, param)
-    return value, weight, 1
+    return value, weight, 1, _mean(f_z) * abs(z_wo[2]) * _mean(f_y) * abs(y_wi[2])
+
+
+@jit
+def _mean(rgb):
+    return (rgb[0] + rgb[1] + rgb[2]) / 3.0
+
+
+@jit
+def _walk_density(verts, last):
+    """The seed's random-walk density ``prod w`` over the reflection vertices ``1 .. last`` of a walk."""
+    p = 1.0
+    for k in range(1, last + 1):
+        p *= verts[k, F_COS]
+    return p
+
+
+@jit
+def _record_term(terms, seed_sums, depth, weighted, walk_density):
+    """Add one camera-side estimate to a sample's per-depth terms and to its seed sums (S_1, S_2)."""
+    if depth > terms.shape[0]:
+        return
+    for c in range(3):
+        terms[depth - 1, c] += weighted[c]
+    m = _mean(weighted)
+    seed_sums[0] += m * m * walk_density
+    seed_sums[1] += m * m * walk_density * walk_density * (2.0 * math.pi) ** (depth - 1)
 
 
 @jit
@@ -252,8 +284,17 @@ def _debug_add(images, index, row, col, value):
 @jit
 def trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag, param, light_only,
                  splat, debug_depth, debug_weighted, debug_unweighted, debug_splat_weighted,
-                 debug_splat_unweighted):
-    """One BDPT pixel sample: ``(camera-side estimate, rays, dropped splats)``; splats go to ``splat``."""
+                 debug_splat_unweighted, terms, seed_sums):
+    """One BDPT pixel sample: ``(camera-side estimate, rays, dropped splats)``; splats go to ``splat``.
+
+    With ``terms`` of ``D > 0`` rows ([D, 3], zeroed by the caller) the camera-side estimates
+    are also split by path length (row ``d - 1``: ``d`` segments) and ``seed_sums`` [4] gets
+    the seed's sums ``S_1 = sum c^2 p~``, ``S_2 = sum c^2 p~^2 (2 pi)^j`` over them (``c`` the
+    weighted estimate, RGB mean; ``p~`` the random-walk density of its path from the eye,
+    ``j`` its reflections), ``w(omega_eye, omega_1)`` of the camera walk and the triangle of
+    its first hit (-1: none).
+    """
+    with_terms = terms.shape[0] > 0
     max_depth = scene.max_depth
     cap_cam = MAX_VERTICES if max_depth < 0 else min(MAX_VERTICES, max_depth + 1)
     cap_light = MAX_VERTICES if max_depth < 0 else min(MAX_VERTICES, max_depth)
@@ -263,6 +304,9 @@ def trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag
         n_cam, rays = camera_subpath(scene, key, row, col, cam, cap_cam, stack)
     n_light, light_rays = light_subpath(scene, mix64(key ^ _LIGHT_STREAM), light, cap_light, stack)
     rays += light_rays
+    if with_terms:
+        seed_sums[2] = cam[1, F_COS] if n_cam >= 2 else 0.0
+        seed_sums[3] = cam[1, TRI] if n_cam >= 2 else -1.0
     total = _BLACK
     dropped = 0
     for t in range(1, n_cam + 1):
@@ -288,16 +332,22 @@ def trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag
                 continue
             if s == 0:
                 value, weight = _hit_emitter(scene, cam, t, light, ratios, ones, tag, param)
+                end_density = 1.0
             elif s == 1:
-                value, weight, traced = _next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param)
+                value, weight, traced, end_density = _next_event(scene, cam, t, nee, key, stack, ratios, ones, tag,
+                                                                 param)
                 rays += traced
             else:
-                value, weight, traced = _connect(scene, light, s, cam, t, stack, ratios, ones, tag, param)
+                value, weight, traced, end_density = _connect(scene, light, s, cam, t, stack, ratios, ones, tag,
+                                                              param)
                 rays += traced
             if weight <= 0.0:
                 continue
             weighted = vec.scale(value, weight)
             total = vec.add(total, weighted)
+            if with_terms and vec.is_finite(weighted):
+                density = _walk_density(cam, t - 2) * end_density * _walk_density(light, s - 2)
+                _record_term(terms, seed_sums, depth, weighted, density)
             if depth <= debug_depth and vec.is_finite(weighted):
                 index = strategy_index(s, t)
                 _debug_add(debug_weighted, index, row, col, weighted)
@@ -308,24 +358,26 @@ def trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag
 @jit
 def render_pass(scene, seed, sample_start, n_samples, tag, param, light_only, total, total_sq, count,
                 block_splats, bad, rays, debug_depth, debug_weighted, debug_unweighted, debug_splat_weighted,
-                debug_splat_unweighted):
+                debug_splat_unweighted, sample_terms, sample_seed):
     """Add samples ``sample_start ..`` of every pixel: camera side to the film, splats to ``block_splats``.
 
     ``block_splats`` is [B, H, W, 3] (B fixed blocks of consecutive pixels); the debug arrays
     are [S, H, W, 3] and [B, S, H, W, 3] with S = ``strategy_count(debug_depth)`` (S = 0 when
-    ``debug_depth = 0``). ``bad`` / ``rays`` count per pixel.
+    ``debug_depth = 0``). ``bad`` / ``rays`` count per pixel. ``sample_terms`` [P, n_samples, D, 3]
+    and ``sample_seed`` [P, n_samples, 4] (zeroed; P = 0 to skip) receive every sample's terms
+    and seed sums (see :func:`trace_sample`).
     """
     _render_pass_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
                           scene.max_depth, scene.rr_depth, seed, sample_start, n_samples, tag, param, light_only,
                           total, total_sq, count, block_splats, bad, rays, debug_depth, debug_weighted,
-                          debug_unweighted, debug_splat_weighted, debug_splat_unweighted)
+                          debug_unweighted, debug_splat_weighted, debug_splat_unweighted, sample_terms, sample_seed)
 
 
 @parallel_jit
 def _render_pass_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, seed, sample_start,
                           n_samples, tag, param, light_only, total, total_sq, count, block_splats, bad, rays,
                           debug_depth, debug_weighted, debug_unweighted, debug_splat_weighted,
-                          debug_splat_unweighted):
+                          debug_splat_unweighted, sample_terms, sample_seed):
     # numba's parallel loops take flat tuples only: the scene is rebuilt inside the loop
     width = camera.width
     n_pixels = width * camera.height
@@ -339,13 +391,18 @@ def _render_pass_parallel(mesh, materials, emitters, bvh, lights, camera, max_de
         ones = np.ones(2 * MAX_VERTICES + 2)
         splat = block_splats[b:b + 1]
         splat_weighted, splat_unweighted = debug_splat_weighted[b], debug_splat_unweighted[b]
+        with_terms = sample_terms.shape[0] > 0
+        no_terms, no_seed = np.zeros((0, 3)), np.zeros(4)
         for pixel in range(b * per_block, min(n_pixels, (b + 1) * per_block)):
             row, col = pixel // width, pixel % width
             for s in range(sample_start, sample_start + n_samples):
                 key = sample_key(seed, pixel, s)
+                terms = sample_terms[pixel, s - sample_start] if with_terms else no_terms
+                seed_sums = sample_seed[pixel, s - sample_start] if with_terms else no_seed
                 value, traced, dropped = trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack,
                                                       tag, param, light_only, splat, debug_depth, debug_weighted,
-                                                      debug_unweighted, splat_weighted, splat_unweighted)
+                                                      debug_unweighted, splat_weighted, splat_unweighted, terms,
+                                                      seed_sums)
                 rays[pixel] += traced
                 bad[pixel] += dropped
                 if not add_sample(total, total_sq, count, row, col, value):

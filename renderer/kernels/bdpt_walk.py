@@ -3,7 +3,10 @@
 A subpath is a float64 array ``verts[k, field]``; vertex 0 is the camera (a pinhole) or the
 point on a light, the next ones are surface points. Per vertex it stores position, normals
 ``n_g`` / ``n_s``, ``wi`` (world direction towards the previous vertex), the throughput
-``beta`` of the walk up to and including that vertex, and two densities *per unit area*:
+``beta`` of the walk up to and including that vertex, ``f_cos`` (the seed's photon-reflection
+density ``w = f |cos|`` of the vertex towards the light, as seen from the eye, mean over RGB;
+the reflectance for a delta lobe; used by :mod:`renderer.adapters.bdpt`) and two densities
+*per unit area*:
 
 * ``pdf_fwd`` -- the density with which this walk generated the vertex, *including* the
   Russian-roulette survival probability of the vertex before it;
@@ -55,8 +58,8 @@ from .rng import uniform
 
 # fields of a vertex row
 P, NG, NS, WI, BETA = 0, 3, 6, 9, 12
-PDF_FWD, PDF_REV, DELTA, MAT, TRI = 15, 16, 17, 18, 19
-N_FIELDS = 20
+PDF_FWD, PDF_REV, DELTA, MAT, TRI, F_COS = 15, 16, 17, 18, 19, 20
+N_FIELDS = 21
 
 MAX_VERTICES = 256  # per subpath: a walk this long stops (survival <= 0.95 per vertex beyond rr_depth)
 CAMERA_DIMS_PER_VERTEX = 7
@@ -120,6 +123,12 @@ def _write(verts, k, p, n_g, n_s, wi, beta, pdf_fwd, m, tri):
     verts[k, DELTA] = 0.0
     verts[k, MAT] = m
     verts[k, TRI] = tri
+    verts[k, F_COS] = 0.0
+
+
+@jit
+def _mean(rgb):
+    return (rgb[0] + rgb[1] + rgb[2]) / 3.0
 
 
 @jit
@@ -192,6 +201,7 @@ def camera_subpath(scene, key, row, col, verts, max_vertices, stack):
         if q < 1.0 and uniform(key, base + 3) >= q:
             break
         verts[k, DELTA] = 1.0 if delta else 0.0
+        verts[k, F_COS] = _mean(weight) * (1.0 if delta else pdf_w_sampled)
         if k >= 2:
             rev_w = pdf_w_sampled if delta else bsdf_pdf(mats, m, wo_local, wi_local)
             verts[k - 1, PDF_REV] = area_density(rev_w, p, position(verts, k - 1), geometric_normal(verts, k - 1))
@@ -247,6 +257,8 @@ def light_subpath(scene, key, verts, max_vertices, stack):
         if q < 1.0 and uniform(key, base + 3) >= q:
             break
         verts[k, DELTA] = 1.0 if delta else 0.0
+        # seen from the eye the light side is wi: f cos(wi) = weight pdf_w cos(wi) / cos(wo)
+        verts[k, F_COS] = _mean(weight) * (1.0 if delta else pdf_w_sampled * abs(wi_local[2]) / abs(wo_local[2]))
         rev_w = pdf_w_sampled if delta else bsdf_pdf(mats, m, wo_local, wi_local)
         verts[k - 1, PDF_REV] = area_density(rev_w, p, position(verts, k - 1), geometric_normal(verts, k - 1))
         d = to_world(frame, wo_local)
