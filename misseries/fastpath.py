@@ -87,7 +87,7 @@ def fused_plan(series, techniques, weighting):
         from misseries.kernels.fused import build
         from misseries.kernels.weights import OWN_DENSITY_ZERO
 
-        kernel = build(series.source, series.kernel, series.response, tag, low, high, mode, order)
+        kernel = build(series.source, series.kernel, series.response, tag, low, high, mode, order, len(techniques))
         out = np.empty(int(n))
         p = packed
         code = kernel(int(n), rng, int(own), p["start_survival"], p["start_cdf"], p["start_bins"],

@@ -33,6 +33,14 @@ class ExactSum:
             raise ValueError("ExactSum: refusing non-finite values")
         self._pending = add_values(self._chunks, self._pending, values, squares)
 
+    def add_with_squares(self, squares: ExactSum, values) -> None:
+        """Add finite ``values`` here and their rounded squares to ``squares``, in one pass."""
+        from misseries.kernels.sums import add_values_and_squares
+
+        values = np.ascontiguousarray(values, dtype=float).reshape(-1)
+        self._pending, squares._pending = add_values_and_squares(
+            self._chunks, self._pending, squares._chunks, squares._pending, values)
+
     def _normalized(self) -> np.ndarray:
         from misseries.kernels.sums import normalize
 
@@ -90,8 +98,7 @@ class Accumulator:
         if not np.all(np.isfinite(estimates)):
             bad = int(np.count_nonzero(~np.isfinite(estimates)))
             raise ValueError(f"Accumulator.add: {bad} non-finite estimates from technique {technique}")
-        self._sums[technique].add(estimates)
-        self._squares[technique].add(estimates, squares=True)
+        self._sums[technique].add_with_squares(self._squares[technique], estimates)
         self.samples[technique] += estimates.size
         self._seconds.add(np.array([float(seconds)]))
 

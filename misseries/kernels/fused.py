@@ -29,24 +29,25 @@ SEED_PATH = 1
 _BUILT: dict = {}
 
 
-def build(source, kernel, response, tag: int, low: float, high: float, mode: int, order: int):
+def build(source, kernel, response, tag: int, low: float, high: float, mode: int, order: int, techniques: int):
     """The fused kernel for these numba functions, heuristic ``tag``, interval ``[low, high]``,
-    weighting ``mode`` and prefix ``order`` (memoized; they are compile-time constants)."""
-    key = (source, kernel, response, tag, float(low), float(high), int(mode), int(order))
+    weighting ``mode``, prefix ``order`` and number of techniques (memoized; all of them are
+    compile-time constants of the kernel)."""
+    key = (source, kernel, response, tag, float(low), float(high), int(mode), int(order), int(techniques))
     if key not in _BUILT:
         _BUILT[key] = _make(source, kernel, response, weight_function(tag), float(low), float(high), int(mode),
-                            int(order))
+                            int(order), int(techniques))
     return _BUILT[key]
 
 
-def _make(source, kernel, response, weight, low, high, mode, order):
+def _make(source, kernel, response, weight, low, high, mode, order, techniques):
     discrete = False
 
     @njit(nogil=True, cache=False, error_model="numpy")
     def fused(n, rng, own, start_survival, start_cdf, start_bins, start_density,
               transition_cdf, transition_density, rows, bins, survival, survival_rows, depth,
               step_density, step_rows, start_width, bin_width, counts, param, out):
-        k = counts.shape[0]
+        k = techniques
         max_rows = transition_density.shape[1]
         pdf = np.empty(k)
         at_order = np.empty(k)

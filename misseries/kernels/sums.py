@@ -91,3 +91,43 @@ def add_values(chunks, pending, values, squares):
         normalize(chunks)
         pending = 0
     return pending
+
+
+@jit
+def add_values_and_squares(chunks, pending, square_chunks, square_pending, values):
+    """:func:`add_values` of ``values`` into ``chunks`` and of their squares into ``square_chunks``, one pass."""
+    scratch = np.empty(1)
+    scratch_bits = scratch.view(np.int64)
+    bits = values.view(np.int64)
+    bins = np.zeros(2048, dtype=np.int64)
+    square_bins = np.zeros(2048, dtype=np.int64)
+    in_bins = 0
+    for i in range(values.shape[0]):
+        for target in range(2):
+            if target == 0:
+                word = bits[i]
+            else:
+                scratch[0] = values[i] * values[i]
+                word = scratch_bits[0]
+            exponent = (word >> 52) & 0x7FF
+            mantissa = word & 0xFFFFFFFFFFFFF
+            if exponent > 0:
+                mantissa |= 0x10000000000000
+            if target == 0:
+                bins[exponent] += -mantissa if word < 0 else mantissa
+            else:
+                square_bins[exponent] += mantissa
+        in_bins += 1
+        if in_bins == 512 or i == values.shape[0] - 1:
+            _flush(chunks, bins)
+            _flush(square_chunks, square_bins)
+            in_bins = 0
+            pending += 3 * 2048
+            square_pending += 3 * 2048
+            if pending >= ADDS_BEFORE_NORMALIZE:
+                normalize(chunks)
+                pending = 0
+            if square_pending >= ADDS_BEFORE_NORMALIZE:
+                normalize(square_chunks)
+                square_pending = 0
+    return pending, square_pending
