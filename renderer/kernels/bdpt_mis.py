@@ -4,7 +4,7 @@ A full path of ``n = s + t`` vertices can be built by every strategy ``(s', t' =
 with ``t' >= 1``. Its density under strategy ``s'`` is a product of forward densities of
 the light walk and of the camera walk; two neighbouring strategies differ by one vertex
 only, so the ratio to the current strategy ``s`` is a running product (docs/bdpt.md,
-eq. (5.2)):
+eq. (B3)):
 
     r_{s+1} / r_s = pdf_rev(z_{t-1}) / pdf_fwd(z_{t-1}),   going towards the camera,
     r_{s-1} / r_s = pdf_rev(y_{s-1}) / pdf_fwd(y_{s-1}),   going towards the light,
@@ -19,7 +19,8 @@ it and are passed in (``*_rev_last``, ``*_rev_prev``); the reverse roulette fact
 
 The weight itself is the core's heuristic (:func:`misseries.kernels.weights.heuristic_weight`,
 docs/theory.md eq. (3.3)-(3.4)) applied to these ratios with unit counts: one sample per
-strategy per pixel sample, so balance is ``1 / sum r`` and power ``1 / sum r^beta``.
+strategy per pixel sample, so balance is ``1 / sum r`` and power ``1 / sum r^beta``
+(docs/bdpt.md eq. (B2)).
 """
 
 from __future__ import annotations

@@ -30,7 +30,7 @@ the same measurement as :mod:`renderer.kernels.path`.
 Russian roulette. Vertex ``k`` of either walk (``k`` segments from its end) continues with
 ``q = rr_survival(mats, m, k, rr_depth)``: 1 below ``rr_depth``, else the material's largest
 reflectance clamped to 0.95 -- a function of the vertex and its index only, so that the
-reverse density of any connection strategy can include it (docs/bdpt.md).
+reverse density of any connection strategy can include it (docs/bdpt.md eq. (B1)).
 
 Random dimensions. Camera walk: 0-1 pixel jitter, then per surface vertex ``k >= 1`` the
 seven numbers ``2 + 7 (k - 1) + (lobe, direction 2, roulette, light choice, light point 2)``;
