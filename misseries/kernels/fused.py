@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numba import njit
 
-from misseries.kernels.walk import _bin_of, _draw_row, _inside
+from misseries.kernels.walk import _bin_of, _draw_row
 from misseries.kernels.weights import ESTIMATE_OK, OWN_DENSITY_ZERO, balance_weight, weight_function
 
 PER_TERM = 0
@@ -57,10 +57,10 @@ def _make(source, kernel, response, weight, low, high, mode, order, techniques):
             out[a] = 0.0
             if not rng.random() < start_survival[own]:
                 continue
+            # the walk's own points lie in [low, high]: no inside checks, unlike for foreign paths
             x = _draw_row(start_cdf, own, start_bins[own], start_width[own], low, rng)
-            inside = _inside(x, low, high, discrete)
             for m in range(k):
-                pdf[m] = start_survival[m] * start_density[m, _bin_of(x, low, high, discrete, start_bins[m])] if inside else 0.0
+                pdf[m] = start_survival[m] * start_density[m, _bin_of(x, low, high, discrete, start_bins[m])]
                 squares[m] = 0.0
             throughput = response(x)
             count = 1
@@ -94,10 +94,9 @@ def _make(source, kernel, response, weight, low, high, mode, order, techniques):
                     break
                 row = _bin_of(x, low, high, discrete, rows[own])
                 y = _draw_row(transition_cdf, own * max_rows + row, bins[own], bin_width[own], low, rng)
-                y_inside = _inside(y, low, high, discrete)
                 for m in range(k):
                     factor = 0.0
-                    if pdf[m] > 0.0 and y_inside and (depth[m] == 0 or count < depth[m]):
+                    if pdf[m] > 0.0 and (depth[m] == 0 or count < depth[m]):
                         # survival times transition density, tabulated on a common row partition
                         factor = step_density[m, _bin_of(x, low, high, discrete, step_rows[m]),
                                               _bin_of(y, low, high, discrete, bins[m])]
