@@ -144,12 +144,25 @@ class SeriesSource:
     The main run is the core's :class:`~misseries.estimator.MultiSampleEstimator` over the
     techniques with a positive count (a technique with count zero has weight zero under
     every core heuristic, so leaving it out is the same estimator). Costs are measured
-    during the pilot (:meth:`timed_pilot`): each technique's pilot paths are drawn and
-    estimated by the estimator's own per-sample code, and that time per path is the cost.
+    during the pilot (:meth:`timed_pilot`) on the estimator's own batches, each lasting
+    about ``timing_seconds`` on ``clock`` (wall-clock by default; use the budget's clock).
     """
 
-    def __init__(self, series, techniques, weighting, names=None, batch_size: int = 1 << 15) -> None:
+    def __init__(
+        self,
+        series,
+        techniques,
+        weighting,
+        names=None,
+        batch_size: int = 1 << 15,
+        timing_seconds: float = 0.005,
+        clock=time.perf_counter,
+    ) -> None:
         check_compatible(series, techniques)
+        if not timing_seconds > 0:
+            raise ValueError(f"timing_seconds: expected a positive duration, got {timing_seconds}")
+        self.timing_seconds = float(timing_seconds)
+        self.clock = clock
         self.series = series
         self.techniques = list(techniques)
         self.core_weighting = weighting
@@ -161,64 +174,78 @@ class SeriesSource:
         self.technique_names = tuple(names)
         self.batch_size = int(batch_size)
         self._timing_runs = 0
+        self._timing = None
         self._warm = set()
 
     def pilot(self, pilot_counts, seed) -> PathTable:
         return pilot_table(self.series, self.techniques, pilot_counts, seed)
 
     def timed_pilot(self, pilot_counts, seed) -> tuple[PathTable, Costs]:
-        """The pilot table and the seconds per sample of each technique, timed on the pilot itself.
+        """The pilot table and each technique's marginal seconds per sample, timed during the pilot.
 
-        A technique without pilot paths (a pilot from one technique) is timed on as many
-        paths of its own as the pilot has per technique.
+        Costs are timed on the main run's own code path (the estimator's batches, its fused
+        kernel included): per technique a warm-up, then a batch that starts at 64 paths
+        and doubles until it lasts ``timing_seconds``, and one more of that size. The cost
+        is the slope between the last two sizes, ``(t_m - t_(m/2)) / (m / 2)`` with ``t_m``
+        the mean of the two batches of ``m`` paths, so that the fixed cost of a call, which
+        the main run pays once per batch of ``batch_size`` paths, cancels (eq. (A.10)).
         """
-        from misseries.estimator import per_sample_estimates
-
         counts = _pilot_counts(self.techniques, pilot_counts)
-        rng = as_generator(seed)
-        unit_counts = np.ones(len(self.techniques))
-        batches, seconds = [], np.zeros(len(self.techniques))
-        for k, count in enumerate(counts):
+        table = pilot_table(self.series, self.techniques, counts, seed)
+        return table, Costs(self._timed_costs(), unit="seconds", source="pilot")
+
+    def _timed_costs(self) -> np.ndarray:
+        estimator = self._timing_estimator()
+        costs = np.empty(len(self.techniques))
+        for k in range(len(self.techniques)):
             self._warm_up(k)
-            if count == 0:
-                spare = max(int(counts.sum()) // len(self.techniques), 64)
-                started = time.perf_counter()
-                self.run_samples(k, spare)
-                seconds[k] = (time.perf_counter() - started) / spare
-                continue
-            started = time.perf_counter()
-            batch = self.techniques[k].sample(int(count), rng)
-            per_sample_estimates(self.series, self.techniques, self.core_weighting, unit_counts, batch, k)
-            seconds[k] = (time.perf_counter() - started) / count
-            batches.append(batch)
-        table = tabulate(self.series, self.techniques, batches, counts)
-        return table, Costs(seconds, unit="seconds", source="pilot")
+            batch, stream = 64, 1
+            previous, seconds = 0.0, _timed(self.clock, estimator, k, batch, stream)
+            while seconds < self.timing_seconds and batch < self.batch_size:
+                batch, stream = 2 * batch, stream + 1
+                previous, seconds = seconds, _timed(self.clock, estimator, k, batch, stream)
+            seconds = 0.5 * (seconds + _timed(self.clock, estimator, k, batch, stream + 1))
+            slope = (seconds - previous) / (batch // 2)
+            costs[k] = slope if previous > 0 and slope > 0 else seconds / batch
+        return costs
+
+    def _timing_estimator(self):
+        from misseries.estimator import MultiSampleEstimator
+
+        if self._timing is None:
+            ones = np.ones(len(self.techniques), dtype=np.int64)
+            self._timing = MultiSampleEstimator(self.series, self.techniques, self.core_weighting, ones, self.batch_size)
+        return self._timing
 
     def run_samples(self, technique: int, count: int) -> None:
         """``count`` samples of one technique through the estimator's batches."""
-        from misseries.estimator import MultiSampleEstimator
-
-        counts = np.ones(len(self.techniques), dtype=np.int64)
-        counts[technique] = count
-        estimator = MultiSampleEstimator(self.series, self.techniques, self.core_weighting, counts, self.batch_size)
-        batches = [(i, b, size) for i, b, size in estimator.batches() if i == technique]
-        estimator.accumulate(self._timing_runs, batches)
+        estimator = self._timing_estimator()
         self._timing_runs += 1
+        for start in range(0, count, self.batch_size):
+            size = min(self.batch_size, count - start)
+            estimator.accumulate(self._timing_runs, [(technique, start // self.batch_size, size)])
 
     def main_run(self, counts, seed) -> MainRun:
         from misseries.estimator import MultiSampleEstimator
 
         counts = np.asarray(counts, dtype=np.int64)
         used = np.flatnonzero(counts > 0)
-        started = time.perf_counter()
+        started = self.clock()
         estimator = MultiSampleEstimator(
             self.series, [self.techniques[i] for i in used], self.core_weighting, counts[used], self.batch_size
         )
         estimate = estimator.run(seed)
-        return MainRun(estimate.value, estimate.variance, time.perf_counter() - started)
+        return MainRun(estimate.value, estimate.variance, self.clock() - started)
 
     def _warm_up(self, technique: int) -> None:
         """One small run first, so that compilation and first-call costs stay out of the timing."""
         if technique not in self._warm:
             self.run_samples(technique, 16)
             self._warm.add(technique)
+
+
+def _timed(clock, estimator, technique: int, size: int, batch: int) -> float:
+    """Seconds on ``clock`` of one estimator batch of ``size`` paths of ``technique`` (stream ``batch``)."""
+    started = clock()
+    estimator.accumulate(0, [(technique, batch, size)])
+    return clock() - started

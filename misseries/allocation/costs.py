@@ -1,6 +1,7 @@
 """The cost of one sample of each technique: given by the user or measured.
 
-A measured cost is wall-clock seconds per sample on the code path the main run uses:
+A measured cost is seconds per sample (wall-clock unless another clock is given) on the
+code path the main run uses:
 the caller passes a function that runs ``count`` samples of one technique exactly as
 the main run would (sampling, the other techniques' densities, weights, accumulation),
 and :func:`measure_costs` times it. Compile time is kept out by a warm-up call, the
@@ -69,31 +70,33 @@ def measure_costs(
     repeats: int = 5,
     first_batch: int = 64,
     max_batch: int = 1 << 24,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> Costs:
     """Seconds per sample of each technique, timed on ``run_samples(technique, count)``.
 
     Each technique is first run once on ``first_batch`` samples (warm-up: compilation,
     caches), then its batch doubles until one call lasts ``min_seconds``; finally all
     techniques are timed ``repeats`` times in turns and the median per-sample time is
-    kept. ``spread`` records how much the repeats disagreed.
+    kept. ``spread`` records how much the repeats disagreed. ``clock`` is the timer
+    (wall-clock by default).
     """
     if int(technique_count) != technique_count or technique_count < 1:
         raise ValueError(f"technique_count: expected a positive integer, got {technique_count}")
     if not min_seconds > 0 or int(repeats) != repeats or repeats < 1:
         raise ValueError(f"min_seconds, repeats: expected a positive time and count, got {min_seconds}, {repeats}")
-    started = time.perf_counter()
+    started = clock()
     batches = []
     for technique in range(technique_count):
         run_samples(technique, first_batch)
         batch = first_batch
-        while _timed(run_samples, technique, batch) < min_seconds and batch < max_batch:
+        while _timed(clock, run_samples, technique, batch) < min_seconds and batch < max_batch:
             batch *= 2
         batches.append(batch)
-    warmup = time.perf_counter() - started
+    warmup = clock() - started
     timings = np.empty((repeats, technique_count))
     for repeat in range(repeats):
         for technique in range(technique_count):
-            timings[repeat, technique] = _timed(run_samples, technique, batches[technique]) / batches[technique]
+            timings[repeat, technique] = _timed(clock, run_samples, technique, batches[technique]) / batches[technique]
     median = np.median(timings, axis=0)
     spread = (timings.max(axis=0) - timings.min(axis=0)) / median
     return Costs(
@@ -102,11 +105,11 @@ def measure_costs(
         source="measured",
         spread=spread,
         warmup_seconds=warmup,
-        timing_seconds=time.perf_counter() - started - warmup,
+        timing_seconds=clock() - started - warmup,
     )
 
 
-def _timed(run_samples, technique: int, count: int) -> float:
-    started = time.perf_counter()
+def _timed(clock, run_samples, technique: int, count: int) -> float:
+    started = clock()
     run_samples(technique, count)
-    return time.perf_counter() - started
+    return clock() - started

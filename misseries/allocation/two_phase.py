@@ -20,7 +20,7 @@ series estimator (:mod:`misseries.allocation.series`) and a renderer alike.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -67,12 +67,16 @@ class TwoPhaseSource(Protocol):
 class Budget:
     """How much the whole two-phase run may spend: ``amount`` in ``unit``.
 
-    ``"samples"``: every sample costs one; ``"seconds"``: wall-clock time with costs in
-    seconds per sample (measured unless given); ``"cost units"``: the unit of given costs.
+    ``"samples"``: every sample costs one; ``"seconds"``: time with costs in seconds per
+    sample (measured unless given); ``"cost units"``: the unit of given costs. ``clock``
+    is what "seconds" means: wall-clock (``time.perf_counter``) by default, or e.g.
+    ``time.process_time`` for the CPU time of this process on a shared machine; a
+    source that measures costs should use the same clock.
     """
 
     amount: float
     unit: str = "samples"
+    clock: Callable[[], float] = time.perf_counter
 
     def __post_init__(self) -> None:
         if self.unit not in BUDGET_UNITS:
@@ -86,9 +90,9 @@ class Budget:
         return cls(float(count), "samples")
 
     @classmethod
-    def seconds(cls, seconds: float) -> Budget:
-        """A budget of ``seconds`` of wall-clock time, cost measurement and pilot included."""
-        return cls(float(seconds), "seconds")
+    def seconds(cls, seconds: float, clock: Callable[[], float] = time.perf_counter) -> Budget:
+        """A budget of ``seconds`` on ``clock`` (wall-clock by default), costs and pilot included."""
+        return cls(float(seconds), "seconds", clock)
 
 
 def pilot_counts(technique_count: int, pilot_size: int, pilot="mixture") -> np.ndarray:
@@ -117,23 +121,24 @@ def two_phase(
     seed=None,
 ) -> AllocationResult:
     """Pilot, allocate, main run (see the module's protocol); returns an :class:`AllocationResult`."""
-    started = time.perf_counter()
+    clock = budget.clock
+    started = clock()
     names = tuple(source.technique_names)
     n = len(names)
     pilot_seed, main_seed = as_seed_sequence(seed).spawn(2)
     per_technique = pilot_counts(n, pilot_size, pilot)
     if costs is None and budget.unit == "seconds" and hasattr(source, "timed_pilot"):
-        pilot_started = time.perf_counter()
+        pilot_started = clock()
         table, costs = source.timed_pilot(per_technique, pilot_seed)
     else:
         costs = _costs_for(source, budget, costs, n)
-        pilot_started = time.perf_counter()
+        pilot_started = clock()
         table = source.pilot(per_technique, pilot_seed)
-    pilot_seconds = time.perf_counter() - pilot_started
+    pilot_seconds = clock() - pilot_started
     functional = VarianceFunctional(table, source.weighting)
-    remaining = _remaining_budget(budget, costs, per_technique, time.perf_counter() - started)
+    remaining = _remaining_budget(budget, costs, per_technique, clock() - started)
     allocation = solve(AllocationProblem(functional, costs.per_sample, remaining, minimum_share), method)
-    remaining = _remaining_budget(budget, costs, per_technique, time.perf_counter() - started)
+    remaining = _remaining_budget(budget, costs, per_technique, clock() - started)
     counts = round_counts(allocation.shares * remaining / costs.per_sample, costs.per_sample, remaining)
     if not counts.any():
         raise ValueError(f"budget: {budget.amount} {budget.unit} leaves nothing for the main run after the pilot")
@@ -152,7 +157,7 @@ def two_phase(
         pilot_seconds=pilot_seconds,
         budget=budget.amount,
         budget_unit=budget.unit,
-        total_seconds=time.perf_counter() - started,
+        total_seconds=clock() - started,
     )
 
 
@@ -164,7 +169,7 @@ def _costs_for(source, budget: Budget, costs: Costs | None, n: int) -> Costs:
     if costs is None:
         if budget.unit != "seconds":
             raise ValueError("costs: a budget in cost units needs the costs in those units")
-        costs = measure_costs(source.run_samples, n)
+        costs = measure_costs(source.run_samples, n, clock=budget.clock)
     if costs.technique_count != n:
         raise ValueError(f"costs: expected {n} costs, one per technique, got {costs.technique_count}")
     if budget.unit == "seconds" and costs.unit != "seconds":

@@ -36,6 +36,9 @@ class UncoveredError(ValueError):
 class VarianceFunctional:
     """``V(N)`` and ``dV/dN`` of a combination, from a :class:`PathTable` and a weighting.
 
+    Counts that leave part of the integrand uncovered (the combination would be biased)
+    have ``V = inf``: :meth:`value` returns ``inf`` there.
+
     Parameters
     ----------
     table : PathTable
@@ -44,9 +47,6 @@ class VarianceFunctional:
         The combination's weights as a function of the counts; per-term balance by default.
     groups : array of int (M,), optional
         Group of each path; the functional is the sum of the groups' variances.
-
-    Counts with ``V = inf`` are those that leave part of the integrand uncovered (the
-    combination would be biased); :meth:`value` returns ``inf`` there.
     """
 
     def __init__(self, table: PathTable, weighting: CountWeighting | None = None, groups=None) -> None:
@@ -66,11 +66,14 @@ class VarianceFunctional:
         self._group_count = int(self._groups.max()) + 1
         self._nonzero = table.contributions != 0
         if isinstance(self.weighting, ScaledFactorWeighting):
-            self._factor = np.asarray(self.weighting.factor(table), dtype=np.float64)
-            pdf = table.prefix_pdf
-            live = self._nonzero[None] & (pdf > 0)
+            # Only the (path, level) entries with L_j != 0 matter: keep them as flat arrays.
+            self._rows, columns = np.nonzero(self._nonzero)
+            factor = np.asarray(self.weighting.factor(table), dtype=np.float64)[:, self._rows, columns]
+            pdf = table.prefix_pdf[:, self._rows, columns]
             with np.errstate(divide="ignore", invalid="ignore"):
-                self._factor_over_pdf = np.where(live, self._factor / np.where(live, pdf, 1.0), 0.0)
+                self._factor_over_pdf = np.where(pdf > 0, factor / np.where(pdf > 0, pdf, 1.0), 0.0)
+            self._factor = factor
+            self._entry_terms = table.contributions[self._rows, columns]
 
     @property
     def technique_count(self) -> int:
@@ -120,12 +123,12 @@ class VarianceFunctional:
     def _scaled_factor(self, counts: np.ndarray, with_gradient: bool):
         beta = self.weighting.exponent
         scale = counts**beta
-        denominator = np.tensordot(scale, self._factor, axes=1)  # (M, J): sum_k N_k^beta g_kj
-        if np.any(self._nonzero & (denominator <= 0)):
+        denominator = scale @ self._factor  # sum_k N_k^beta g_kj, per entry with L_j != 0
+        if np.any(denominator <= 0):
             raise UncoveredError("counts leave a non-zero contribution uncovered")
-        inverse = np.where(self._nonzero, 1.0 / np.where(denominator > 0, denominator, 1.0), 0.0)
-        level_terms = self._factor_over_pdf * (self.table.contributions * inverse)[None]  # (n, M, J)
-        reduced = level_terms.sum(axis=2)  # Z_im
+        inverse = 1.0 / denominator
+        level_terms = self._factor_over_pdf * (self._entry_terms * inverse)  # (n, entries)
+        reduced = self._per_path(level_terms)  # Z_im
         power = 2.0 * beta - 1.0
         with np.errstate(divide="ignore"):
             multiplier = np.where(counts > 0, counts**power, 0.0)
@@ -139,9 +142,14 @@ class VarianceFunctional:
         scale_derivative = beta * counts ** (beta - 1.0)
         for k in range(self.technique_count):
             share = self._factor[k] * inverse  # g_kj / D_j
-            derivative = -scale_derivative[k] * (level_terms * share[None]).sum(axis=2)  # dZ_i/dN_k
+            derivative = -scale_derivative[k] * self._per_path(level_terms * share)  # dZ_i/dN_k
             gradient[k] += 2.0 * np.dot(multiplier, self._covariance(weight, reduced, derivative))
         return value, gradient
+
+    def _per_path(self, entries: np.ndarray) -> np.ndarray:
+        """Sum flat (path, level) entries over the levels of each path: ``(n, M)``."""
+        paths = self.table.path_count
+        return np.stack([np.bincount(self._rows, row, paths) for row in entries])
 
     # -- any other weighting: weights from the callable, numeric gradient ---------------
 

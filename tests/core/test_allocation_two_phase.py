@@ -1,15 +1,10 @@
 """Two-phase estimation: budget accounting, result table, and the pilot's prediction."""
 
-import importlib
-
 import numpy as np
 import pytest
 
 from misseries.allocation import Budget, Costs, PathTable, VarianceFunctional, measure_costs, pilot_counts, two_phase
 from tests.core.allocation_cases import PeakSource
-
-costs_module = importlib.import_module("misseries.allocation.costs")
-two_phase_module = importlib.import_module("misseries.allocation.two_phase")
 
 
 class FakeClock:
@@ -41,26 +36,25 @@ def test_pilot_from_one_technique_is_said_in_the_result():
     assert result.pilot_source == "pilot from technique 1"
 
 
-def test_budget_in_seconds_leaves_out_what_the_pilot_spent(monkeypatch):
+def test_budget_in_seconds_leaves_out_what_the_pilot_spent():
     clock = FakeClock(tick=0.25)
-    monkeypatch.setattr(two_phase_module.time, "perf_counter", clock)
     costs = Costs.given([1e-4, 3e-4], unit="seconds")
-    result = two_phase(PeakSource(), Budget.seconds(2.0), pilot_size=400, costs=costs, seed=1)
-    # Four clock reads (start, pilot start and end, remaining budget) happen before the counts are set.
+    result = two_phase(PeakSource(), Budget.seconds(2.0, clock=clock), pilot_size=400, costs=costs, seed=1)
+    # Clock reads: start, pilot start and end, remaining budget before and after solving;
+    # the counts are set at the fifth, four ticks after the start.
     spent = float(np.dot(result.counts, costs.per_sample))
     remaining = 2.0 - 4 * 0.25
     assert remaining - 3e-4 < spent <= remaining + 1e-12
 
 
-def test_measured_costs_are_seconds_per_sample(monkeypatch):
+def test_measured_costs_are_seconds_per_sample():
     clock = FakeClock()
-    monkeypatch.setattr(costs_module.time, "perf_counter", clock)
     true_cost = [2e-6, 5e-5, 1e-3]
 
     def run_samples(technique, count):
         clock.now += count * true_cost[technique]
 
-    costs = measure_costs(run_samples, 3, min_seconds=0.01, repeats=3)
+    costs = measure_costs(run_samples, 3, min_seconds=0.01, repeats=3, clock=clock)
     assert costs.source == "measured" and costs.unit == "seconds"
     assert costs.per_sample == pytest.approx(true_cost, rel=1e-9)
     assert np.all(costs.spread < 1e-6)
