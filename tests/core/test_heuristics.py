@@ -127,3 +127,9 @@ def test_seed_weights_sum_to_one_on_every_path(case, data):
     w = seed_path_weights(pdfs, terms, counts, length)
     assert np.all(w >= 0)
     np.testing.assert_allclose(w.sum(axis=0), 1.0, rtol=1e-12)
+
+
+def test_heuristic_tags_match_the_kernels():
+    from misseries.kernels import weights as kernels
+
+    assert (Balance.tag, Power.tag, Maximum.tag, Cutoff.tag) == (kernels.BALANCE, kernels.POWER, kernels.MAXIMUM, kernels.CUTOFF)
