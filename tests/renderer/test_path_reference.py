@@ -11,11 +11,13 @@ block-channel exceeds 5 standard errors with probability 5.7e-7, i.e. at most 4.
 scene over its 768 block-channels -- the issue's 5-sigma criterion, kept as specified.
 
 ``cornell-caustic`` is compared on a film 4 x 4 times smaller (its pixels are exactly the
-4 x 4 means of the reference's, box filter), with 16 times the samples per pixel: light
-reaching its diffuse surfaces through the mirror sphere is found by a path tracer only
-through rare BSDF samples that hit the small light, and a full-resolution 16 x 16 block
-sees too few of them at CI sample counts for its variance estimate to hold (the scenes'
-README suggests comparing these scenes blurred).
+4 x 4 means of the reference's, box filter) with 16 times the samples per pixel, and
+``cornell-glossy`` on one 2 x 2 times smaller with 4 times the samples: light reaching
+their diffuse surfaces through a mirror is found by a path tracer only through rare BSDF
+samples that hit the light, and a full-resolution 16 x 16 block sees too few of them at CI
+sample counts for its own variance estimate to hold (blocks then fail low, at up to 16
+standard errors for cornell-caustic at 64 spp; the scenes' README suggests comparing
+these two scenes blurred). The total sample count per scene is unchanged.
 
 The checks run at ``long_scale()`` times the listed samples (CI: 0.25); at that reduced
 count the same check rejects a camera flipped left-right and BSDFs with 5% more energy.
@@ -32,7 +34,7 @@ from tests.conftest import long_scale
 # name: (film binning, samples per pixel at scale 1, seed)
 SCENES = {
     "cornell-box": (1, 256, 1),
-    "cornell-glossy": (1, 256, 2),
+    "cornell-glossy": (2, 1024, 2),
     "cornell-caustic": (4, 8192, 3),
     "room": (1, 256, 4),
 }
