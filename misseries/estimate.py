@@ -12,9 +12,12 @@ def format_value(value: float, error: float) -> str:
     """``1.0057(64)``: the value with the standard error in its last two digits."""
     if not (math.isfinite(error) and error > 0):
         return f"{value:.6g}(0)"
-    digits = max(0, 1 - int(math.floor(math.log10(error))))
-    scaled = round(error * 10**digits)
-    return f"{value:.{digits}f}({scaled})"
+    digits = 1 - int(math.floor(math.log10(error)))
+    if round(error * 10.0**digits) >= 100:  # 9.99e-4 rounds to 10e-4: one digit fewer
+        digits -= 1
+    if digits < 0:
+        return f"{value:.0f}({error:.2g})"
+    return f"{value:.{digits}f}({round(error * 10.0**digits)})"
 
 
 @dataclass(frozen=True)

@@ -123,3 +123,11 @@ def test_a_path_with_zero_own_density_is_refused():
     series, techniques, _ = counterexample()
     with pytest.raises(ValueError, match="zero prefix density"):
         MultiSampleEstimator(series, [techniques[0], _Liar(techniques[1])], PerTerm(Balance()), [10, 10]).run(0)
+
+
+def test_values_print_with_their_error_digits():
+    from misseries.estimate import format_value
+
+    assert format_value(1.00571, 0.00064) == "1.00571(64)"
+    assert format_value(0.99934, 9.99e-4) == "0.9993(10)"
+    assert format_value(1234.5, 56.7) == "1234(57)"
