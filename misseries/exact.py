@@ -93,8 +93,9 @@ class ExactProblem:
         self.series = series
         self.techniques = list(techniques)
         self.batch = enumerate_paths(sizes)
-        self.terms = check_terms(series.terms(self.batch), self.batch, type(series).__name__)
-        self.pdfs = prefix_pdfs(self.techniques, self.batch)
+        alive = self.batch.mask
+        self.terms = np.where(alive, check_terms(series.terms(self.batch), self.batch, type(series).__name__), 0.0)
+        self.pdfs = np.where(alive, prefix_pdfs(self.techniques, self.batch), 0.0)
         self.path_probs = path_probabilities(self.techniques, self.batch, self.pdfs)
         totals = self.path_probs.sum(axis=1)
         for i, total in enumerate(totals):

@@ -50,15 +50,17 @@ def check_pdfs(pdfs, counts) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _check_terms(terms, length, shape) -> tuple[np.ndarray, np.ndarray]:
-    terms = np.asarray(terms, dtype=float)
-    length = np.asarray(length, dtype=np.int64)
+    from misseries.kernels.checks import NON_FINITE, check_levels
+
+    terms = np.ascontiguousarray(terms, dtype=float)
+    length = np.ascontiguousarray(length, dtype=np.int64)
     if terms.shape != shape[1:]:
         raise ValueError(f"terms must have shape {shape[1:]}, got {terms.shape}")
-    if not np.all(np.isfinite(terms)):
-        raise ValueError("terms must be finite")
     if length.shape != shape[1:2] or (length.size and (length.min() < 0 or length.max() > shape[2])):
         raise ValueError(f"length must have shape {shape[1:2]} with values in [0, {shape[2]}]")
-    return np.ascontiguousarray(terms), length
+    if check_levels(terms, length, False) == NON_FINITE:
+        raise ValueError("terms must be finite")
+    return terms, length
 
 
 class PerTermHeuristic:

@@ -1,7 +1,7 @@
 """A batch of paths as arrays: the currency between series, techniques and weights.
 
 Path ``a`` has ``length[a]`` non-terminated levels; its points are ``points[a, :length[a]]``
-and everything beyond is padding (zeros). Termination is the Dirac point of
+and everything beyond is padding (zeros; kernels never read it). Termination is the Dirac point of
 docs/theory.md eq. (2.1), so a path that stopped at once has length 0. The depth ``J`` of a
 batch is the length of its longest path (unbounded techniques pad to it). Points of
 discrete levels are integer indices (``int64``), of continuous levels ``float64``.
@@ -32,10 +32,14 @@ class PathBatch:
             raise ValueError(f"PathBatch.length must be integers, got dtype {length.dtype}")
         if length.size and (length.min() < 0 or length.max() > points.shape[1]):
             raise ValueError(f"PathBatch.length must lie in [0, J = {points.shape[1]}]")
-        if points.dtype.kind == "f" and not np.all(np.isfinite(points)):
-            raise ValueError("PathBatch.points must be finite")
+        length = np.ascontiguousarray(length, dtype=np.int64)
+        if points.dtype.kind == "f" and points.size:
+            from misseries.kernels.checks import NON_FINITE, check_points
+
+            if check_points(points, length) == NON_FINITE:
+                raise ValueError("PathBatch.points must be finite")
         object.__setattr__(self, "points", points)
-        object.__setattr__(self, "length", length.astype(np.int64, copy=False))
+        object.__setattr__(self, "length", length)
 
     @property
     def n(self) -> int:

@@ -39,17 +39,14 @@ class Series(Protocol):
 
 
 def check_terms(terms: np.ndarray, batch: PathBatch, owner: str) -> np.ndarray:
-    """Validate what a series returned: shape ``[n, J]``, finite, zero beyond the lengths."""
-    from misseries.kernels.checks import NON_FINITE, OK, check_levels
+    """Validate what a series returned: shape ``[n, J]`` and finite on every existing level."""
+    from misseries.kernels.checks import NON_FINITE, check_levels
 
     terms = np.ascontiguousarray(terms, dtype=float)
     if terms.shape != (batch.n, batch.depth):
         raise ValueError(f"{owner}.terms must return shape {(batch.n, batch.depth)}, got {terms.shape}")
-    code = check_levels(terms, batch.length, False, False)
-    if code == NON_FINITE:
+    if check_levels(terms, batch.length, False) == NON_FINITE:
         raise ValueError(f"{owner}.terms returned non-finite values")
-    if code != OK:
-        raise ValueError(f"{owner}.terms must be zero beyond each path's length")
     return terms
 
 

@@ -80,7 +80,7 @@ def check_compatible(series, techniques: Sequence) -> None:
 def _validate_pdf(pdf: np.ndarray, batch: PathBatch, name: str) -> None:
     from misseries.kernels.checks import NEGATIVE, NON_FINITE, check_levels
 
-    code = check_levels(pdf, batch.length, True, True)
+    code = check_levels(pdf, batch.length, True)
     if code == NON_FINITE:
         raise ValueError(f"{name}.prefix_pdf returned non-finite densities")
     if code == NEGATIVE:
@@ -95,7 +95,7 @@ def _raw_pdf(technique, batch: PathBatch, name: str) -> np.ndarray:
 
 
 def checked_prefix_pdf(technique, batch: PathBatch, name: str | None = None) -> np.ndarray:
-    """``technique.prefix_pdf(batch)`` after checking shape, sign and finiteness; padding set to 0."""
+    """``technique.prefix_pdf(batch)`` after checking shape, sign and finiteness on existing levels."""
     name = name or _name(technique)
     pdf = np.require(_raw_pdf(technique, batch, name), dtype=float, requirements=["C", "W"])
     _validate_pdf(pdf, batch, name)

@@ -11,30 +11,34 @@ from misseries.kernels.jit import jit
 OK = 0
 NON_FINITE = 1
 NEGATIVE = 2
-PADDING = 3
 
 
 @jit
-def check_levels(values, length, nonnegative, zero_padding):
+def check_levels(values, length, nonnegative):
     """Check ``values[n, J]`` where ``j < length[a]``: finite (and >= 0 if ``nonnegative``).
 
-    Beyond each path's length the entries are set to zero when ``zero_padding``, else
-    required to be zero. Returns a code of this module (``OK`` when all is well).
+    Only existing levels are read (padding is zero by the protocols and never read by the
+    kernels), so the cost follows the number of vertices, not ``n * J``. Returns a code of
+    this module (``OK`` when all is well).
     """
-    n, depth = values.shape
-    for a in range(n):
-        count = length[a]
-        for j in range(count):
+    for a in range(values.shape[0]):
+        for j in range(length[a]):
             v = values[a, j]
             if not math.isfinite(v):
                 return NON_FINITE
             if nonnegative and v < 0.0:
                 return NEGATIVE
-        for j in range(count, depth):
-            if zero_padding:
-                values[a, j] = 0.0
-            elif values[a, j] != 0.0:
-                return PADDING
+    return OK
+
+
+@jit
+def check_points(points, length):
+    """``OK`` when every existing point ``points[a, j < length[a]]`` is finite, else ``NON_FINITE``."""
+    for a in range(points.shape[0]):
+        for j in range(length[a]):
+            for c in range(points.shape[2]):
+                if not math.isfinite(points[a, j, c]):
+                    return NON_FINITE
     return OK
 
 

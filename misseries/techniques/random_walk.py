@@ -141,7 +141,7 @@ class RandomWalk:
         if t is not None and batch.dim == 1:
             from misseries.kernels.walk import walk_densities
 
-            walk_densities(batch.points.astype(float), batch.length, t["low"], t["high"], t["discrete"],
+            walk_densities(batch.points.astype(float, copy=False), batch.length, t["low"], t["high"], t["discrete"],
                            t["start_survival"], t["start_density"], t["transition_density"], t["survival"],
                            t["depth"], prefix, stop)
             return prefix, stop
