@@ -22,7 +22,7 @@ from misseries.allocation.solvers import (
 )
 from misseries.allocation.table import PathTable
 from misseries.allocation.two_phase import Budget, TwoPhaseSource, pilot_counts, two_phase
-from misseries.allocation.variance import VarianceFunctional
+from misseries.allocation.variance import SummedVariance, VarianceFunctional
 from misseries.allocation.weightings import (
     CountWeighting,
     PathLevelBalance,
@@ -47,6 +47,7 @@ __all__ = [
     "PerTermPower",
     "PrefixBalance",
     "ScaledFactorWeighting",
+    "SummedVariance",
     "TwoPhaseSource",
     "VarianceFunctional",
     "VarianceModel",

@@ -221,3 +221,49 @@ class VarianceFunctional:
             centred = normalised * (left[i] - mean_left[groups]) * (right[i] - mean_right[groups])
             total[i] = centred.sum()
         return total
+
+
+class SummedVariance:
+    """The variance of several independent estimates whose counts are drawn from one vector.
+
+    ``models[g]`` is a :class:`VarianceFunctional` (or any ``VarianceModel``) whose
+    techniques are the global variables ``variables[g]``: its counts are
+    ``counts[variables[g]]``, and the sum of the estimates' variances is minimised. This
+    is the shape of a renderer's problem: per-pixel sample counts of one technique
+    (one variable per pixel) next to a count shared by every pixel (ray-bundle
+    iterations). Gradients add up per variable.
+    """
+
+    def __init__(self, models, variables, technique_count: int | None = None) -> None:
+        self.models = list(models)
+        self.variables = [np.asarray(v, dtype=np.int64) for v in variables]
+        if not self.models or len(self.models) != len(self.variables):
+            raise ValueError(f"variables: expected one index array per model ({len(self.models)}), got {len(self.variables)}")
+        top = max(int(v.max(initial=-1)) for v in self.variables) + 1
+        self.technique_count = top if technique_count is None else int(technique_count)
+        for g, (model, index) in enumerate(zip(self.models, self.variables)):
+            if index.shape != (model.technique_count,) or np.any(index < 0) or np.any(index >= self.technique_count):
+                raise ValueError(
+                    f"variables[{g}]: expected {model.technique_count} indices in [0, {self.technique_count}), got {index}"
+                )
+
+    def value(self, counts) -> float:
+        """Sum of the models' variances; ``inf`` where one of them is uncovered or gets no samples."""
+        return self.value_and_gradient(counts)[0]
+
+    def value_and_gradient(self, counts) -> tuple[float, np.ndarray]:
+        """The summed variance and its gradient, NaN where the value is ``inf``."""
+        counts = np.asarray(counts, dtype=np.float64)
+        if counts.shape != (self.technique_count,):
+            raise ValueError(f"counts: expected {self.technique_count} values, got shape {counts.shape}")
+        total = 0.0
+        gradient = np.zeros(self.technique_count)
+        for model, index in zip(self.models, self.variables):
+            if not np.any(counts[index] > 0):
+                return float("inf"), np.full(self.technique_count, np.nan)
+            value, part = model.value_and_gradient(counts[index])
+            total += value
+            np.add.at(gradient, index, part)
+        if not np.isfinite(total):
+            return float("inf"), np.full(self.technique_count, np.nan)
+        return float(total), gradient

@@ -10,6 +10,7 @@ from misseries.allocation import (
     AllocationProblem,
     PerTermPower,
     PathTable,
+    SummedVariance,
     VarianceFunctional,
     grid_shares,
     kkt_residual,
@@ -142,3 +143,27 @@ def test_bad_problems_are_rejected():
         solve(AllocationProblem(model, [1.0, 1.0], 1.0), "newton")
     with pytest.raises(ValueError, match="budget"):
         round_counts([1.0, 1.0], [1.0, 1.0], 1.0, minimum=[1, 1])
+
+
+def test_summed_variance_shares_a_count_between_independent_estimates():
+    """Two 'pixels' with their own count of technique A and one shared count of technique B."""
+    rng = np.random.default_rng(12)
+    pixels = [single_integral_table(*random_single_integral(rng, 2, 6)) for _ in range(2)]
+    models = [VarianceFunctional(table) for table in pixels]
+    summed = SummedVariance(models, [[0, 2], [1, 2]])
+    counts = np.array([3.0, 5.0, 2.0])
+    value, gradient = summed.value_and_gradient(counts)
+    assert value == pytest.approx(models[0].value([3.0, 2.0]) + models[1].value([5.0, 2.0]), rel=1e-12)
+    for k in range(3):
+        step = 1e-5 * counts[k]
+        up, down = counts.copy(), counts.copy()
+        up[k] += step
+        down[k] -= step
+        assert gradient[k] == pytest.approx((summed.value(up) - summed.value(down)) / (2 * step), rel=1e-5)
+    problem = AllocationProblem(summed, [1.0, 1.0, 3.0], 50.0)
+    grid = solve(problem, "grid", grid_resolution=60)
+    for method in ITERATIVE:
+        found = solve(problem, method)
+        assert found.kkt_residual < 1e-5 and found.variance <= grid.variance * (1 + 1e-9), method
+    with pytest.raises(ValueError, match="variables"):
+        SummedVariance(models, [[0, 1]])
