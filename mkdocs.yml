@@ -25,3 +25,21 @@ plugins:
             show_source: false
 nav:
   - Home: index.md
+  - Core:
+      - Concepts: concepts.md
+      - Theory: theory.md
+      - The seed heuristic's bias: bias.md
+      - Writing a technique: writing-a-technique.md
+      - Testing your estimators: testing.md
+      - Allocation: allocation.md
+  - Renderer:
+      - Rendering a scene: rendering.md
+      - Supported XML subset: xml-subset.md
+      - Conventions: conventions.md
+      - Kernels: renderer-kernels.md
+      - BDPT: bdpt.md
+      - Ray bundles: raybundle.md
+  - API:
+      - Core: api/core.md
+      - Allocation: api/allocation.md
+      - Renderer: api/renderer.md
