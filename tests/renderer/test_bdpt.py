@@ -216,3 +216,14 @@ def test_command_line_writes_the_strategy_images(tmp_path, capsys):
     assert main(["render", str(scene), "--technique", "path", "--spp", "1", "-q", "-o", str(output),
                  "--debug-strategies", str(debug)]) == 2
     assert "unknown options" in capsys.readouterr().err
+
+
+def test_bench_part_prints_its_final_line(capsys):
+    from renderer import bench
+
+    figures = bench.run_part("bdpt", ["--seconds", "0.05", "--seeds", "1", "--scenes", "cornell-box"])
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[-1] == "bdpt_vs_path_caustic=nan" and math.isnan(figures["bdpt_vs_path_caustic"])
+    assert any(line.startswith("cornell-box") for line in lines)
+    with pytest.raises(ValueError, match="unknown scene"):
+        bench.run_part("bdpt", ["--scenes", "no-such-scene"])
