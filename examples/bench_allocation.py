@@ -10,7 +10,10 @@ combination of two techniques, each run ``--repeats`` times in turns:
   pilot with costs measured beforehand (an oracle: neither costs nor pilot are charged).
 
 Efficiency is ``1 / (variance x seconds)`` with the variance the mean of the runs' own
-variance estimates and the seconds their mean time. Seconds are this process's CPU time
+variance estimates and the seconds their mean time; ``+-`` is the relative standard
+error of the per-run efficiencies, the resolution of the comparison, and the "model"
+line gives the gain of the grid best over equal counts that the reference pilot and
+the oracle costs predict, free of timing noise. Seconds are this process's CPU time
 by default (``--clock wall`` for wall-clock): on a shared machine wall-clock time
 depends on the other processes, CPU time much less; on an idle machine they agree (the
 kernels are single-threaded). The problems: the Fredholm
@@ -19,7 +22,7 @@ sharp peak on a broad part, where a uniform and a Gaussian technique each do wel
 part; and a series whose second technique samples by rejection and costs about 20 times
 more per sample. Last line: ``min_gain_over_equal=... max_gain_over_equal=... grid_fraction=...``.
 
-    python examples/bench_allocation.py [--seconds 2.0] [--repeats 5] [--clock cpu|wall]
+    python examples/bench_allocation.py [--seconds 2.0] [--repeats 6] [--clock cpu|wall]
 """
 
 from __future__ import annotations
@@ -198,19 +201,24 @@ def bench_problem(name, make, names, seconds, repeats, pilot_size, reference_siz
     for repeat in range(repeats):
         for config, run in configs.items():
             measured[config].append(run(int(rng.integers(2**31))))
-    efficiency = {}
-    print(f"\n{name}: {seconds:g} s per run, {repeats} runs each; oracle costs {costs[0]:.3g} s, {costs[1]:.3g} s "
-          f"(ratio {costs[1] / costs[0]:.1f}); warm-up {warm:.2f} s wall-clock; grid-best shares {np.round(grid.shares, 3).tolist()}")
-    print(f"  {'configuration':<22} {'variance':>11} {'seconds':>8} {'efficiency':>11} {'/ equal N':>9}")
+    efficiency, error = {}, {}
     for config, runs in measured.items():
         variance = float(np.mean([v for v, _ in runs]))
         spent = float(np.mean([s for _, s in runs]))
         efficiency[config] = 1.0 / (variance * spent)
+        per_run = np.array([1.0 / (v * s) for v, s in runs])
+        error[config] = per_run.std(ddof=1) / per_run.mean() / np.sqrt(len(runs)) if len(runs) > 1 else float("nan")
+    equal_counts = costs / costs.sum() * seconds / costs
+    model_gain = reference.value(equal_counts) / grid.variance  # both spend `seconds` at the oracle costs
+    print(f"\n{name}: {seconds:g} s per run, {repeats} runs each; oracle costs {costs[0]:.3g} s, {costs[1]:.3g} s "
+          f"(ratio {costs[1] / costs[0]:.1f}); warm-up {warm:.2f} s wall-clock; grid-best shares {np.round(grid.shares, 3).tolist()}")
+    print(f"  {'configuration':<22} {'variance':>11} {'seconds':>8} {'efficiency':>11} {'+-':>6} {'/ equal N':>9}")
     for config, runs in measured.items():
         variance = float(np.mean([v for v, _ in runs]))
         spent = float(np.mean([s for _, s in runs]))
-        print(f"  {config:<22} {variance:>11.4g} {spent:>8.3f} {efficiency[config]:>11.4g} "
+        print(f"  {config:<22} {variance:>11.4g} {spent:>8.3f} {efficiency[config]:>11.4g} {100 * error[config]:>5.1f}% "
               f"{efficiency[config] / efficiency['equal N']:>9.3f}")
+    print(f"  model (reference pilot, oracle costs): grid best / equal N = {model_gain:.3f}")
     single = max(efficiency[names[0] + " alone"], efficiency[names[1] + " alone"])
     print(f"  allocated / best single {efficiency['allocated'] / single:.3f}, "
           f"allocated / grid best {efficiency['allocated'] / efficiency['grid best']:.3f}")
@@ -222,7 +230,7 @@ def main(argv=None):
     parser.add_argument("--seconds", type=float, default=2.0, help="time of every run")
     parser.add_argument("--clock", choices=sorted(CLOCKS), default="cpu",
                         help="cpu: this process's CPU seconds (robust on a shared machine); wall: wall-clock")
-    parser.add_argument("--repeats", type=int, default=5, help="runs per configuration")
+    parser.add_argument("--repeats", type=int, default=6, help="runs per configuration")
     parser.add_argument("--pilot-size", type=int, default=2000, help="pilot paths of the allocated runs")
     parser.add_argument("--reference-size", type=int, default=200_000, help="pilot paths of the grid oracle")
     parser.add_argument("--seed", type=int, default=2026)
