@@ -1,0 +1,433 @@
+"""The combined renderer: BDPT and ray bundles weighted per pixel, samples allocated by cost (docs/combined.md).
+
+The seed's section 7, in four steps:
+
+1. **Pilot** (its own seeds, so the weights do not depend on the main run): ``pilot_spp``
+   independent BDPT images of one sample per pixel, and a ray-bundle chain of
+   ``pilot_iterations`` iterations with batch means. They give per pixel the per-sample
+   variance ``var_b`` of BDPT's smooth class, the per-iteration variance ``var_r`` of the ray
+   bundles (iterations are correlated: ``var_r = M x`` the batch-mean variance of the mean),
+   and the costs ``c_b`` (seconds per BDPT pixel sample) and ``c_r`` (seconds per iteration).
+2. **Allocation**: per *round* (the cost of one BDPT sample per pixel) the real counts
+   ``n_p`` and ``M`` that minimise ``sum_p q_p / (n_p a_p + M b_p)`` under the round's budget
+   (:func:`misseries.allocation.pixels.solve_pixels`, eq. (C.2)-(C.4)); ``q_p`` aims at the
+   relative MSE. The optimum scales with the budget, so the weights below do not depend on
+   how many rounds the time allows.
+3. **Main run**: rounds until the budget is spent; after ``k`` rounds pixel ``p`` has
+   ``max(min_spp, round(k n_p))`` BDPT samples and the chain ``round(k M)`` iterations.
+4. **Weighted sum**, by ``weights``:
+
+   * ``"prefix"`` (default): eq. (C.1), ``I(p) = D_b(p) + w(p) S_b(p) + (1 - w(p)) R(p)`` with
+     ``D_b`` / ``S_b`` BDPT's specular / smooth classes (:mod:`renderer.kernels.combined`),
+     ``R`` the ray-bundle image and the inverse-variance first-hit weight
+     ``w = n_p a_p / (n_p a_p + M b_p)``. Fixed before the main run, so unbiased with respect
+     to the ray bundles' patch-discretized limit.
+   * ``"seed"``: the seed's path-level weights (eq. (C.5)) on every BDPT path and ray-bundle
+     eye sample, with ``N_1 = n_p`` and ``N_2 = M``. Biased in general (THEORY.md section 3).
+
+:class:`CombinedRenderer` runs it; :func:`render_combined` is the one-call form; the technique
+``combined`` of :func:`renderer.render.render` (:mod:`renderer.techniques.combined`) drives it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from misseries.allocation.pixels import PixelVarianceModel, solve_pixels
+from renderer.adapters.raybundle import seed_weights
+from renderer.bdpt import HEURISTICS
+from renderer.compare import RELMSE_EPSILON
+from renderer.kernels.combined import KINDS, SEED, SMOOTH, SPECULAR, combined_pass
+from renderer.kernels.data import KernelScene
+from renderer.kernels.rng import mix64
+from renderer.raybundle import BatchMeans, RayBundleIteration
+
+WEIGHTINGS = ("prefix", "seed")
+OBJECTIVES = ("relative", "absolute")
+SPLAT_BLOCKS = 8
+_PILOT_STREAM, _MAIN_STREAM = 0x51, 0xA7
+
+
+def _stream(seed: int, stream: int) -> int:
+    return int(mix64(np.uint64(seed) ^ np.uint64(stream)) >> np.uint64(1))
+
+
+def box_filter(image: np.ndarray, radius: int) -> np.ndarray:
+    """Mean over the ``(2 radius + 1)^2`` square around each pixel of a [H, W] image (edges replicated).
+
+    Pilot variances are heavy-tailed per pixel (a pixel whose pilot missed a rare bright
+    path reports a tiny variance); pooling them over a neighbourhood steadies them.
+    """
+    size = 2 * int(radius) + 1
+    padded = np.pad(np.asarray(image, dtype=np.float64), radius, mode="edge")
+    summed = np.cumsum(np.cumsum(np.pad(padded, ((1, 0), (1, 0))), axis=0), axis=1)
+    h, w = image.shape
+    window = summed[size:size + h, size:size + w] - summed[:h, size:size + w] - summed[size:size + h, :w] + summed[:h, :w]
+    return window / (size * size)
+
+
+def precisions(variance: np.ndarray) -> np.ndarray:
+    """Per-pixel precision ``1 / var`` with the guards of the combination, in one place.
+
+    An unknown (non-finite) variance gives precision 0: the other technique takes the pixel.
+    A zero variance (every pilot sample equal) is floored at ``1e-6`` of the technique's
+    median positive variance instead of giving an infinite precision.
+    """
+    variance = np.asarray(variance, dtype=np.float64)
+    known = np.isfinite(variance) & (variance >= 0)
+    positive = known & (variance > 0)
+    floor = 1e-6 * float(np.median(variance[positive])) if positive.any() else 1.0
+    safe = np.where(known, np.maximum(variance, floor), 1.0)
+    return np.where(known, 1.0 / safe, 0.0)
+
+
+def prefix_weight(bdpt_rate: np.ndarray, precision_bdpt: np.ndarray, iterations: float,
+                  precision_bundles: np.ndarray) -> np.ndarray:
+    """BDPT's first-hit weight ``n a / (n a + M b)`` per pixel (1 where neither has precision)."""
+    own = bdpt_rate * precision_bdpt
+    total = own + iterations * precision_bundles
+    return np.where(total > 0, own / np.where(total > 0, total, 1.0), 1.0)
+
+
+class BDPTImages:
+    """BDPT samples with per-pixel counts, kept by class (smooth, specular, seed-weighted)."""
+
+    def __init__(self, kernel_scene: KernelScene, heuristic: str = "power"):
+        if heuristic not in HEURISTICS:
+            raise ValueError(f"combined: bdpt_heuristic must be one of {', '.join(HEURISTICS)}, got {heuristic!r}")
+        self.kernel_scene = kernel_scene
+        self.tag, self.param = HEURISTICS[heuristic]
+        cam = kernel_scene.camera
+        self.height, self.width = cam.height, cam.width
+        self.camera = np.zeros((KINDS, self.height, self.width, 3))
+        self.splats = np.zeros((KINDS, self.height, self.width, 3))
+        self._block_splats = np.zeros((SPLAT_BLOCKS, KINDS, self.height, self.width, 3))
+        self.seed_weight = np.zeros((self.height, self.width, 2))
+        self.counts = np.zeros(self.height * self.width, dtype=np.int64)
+        self.bad_samples = 0
+        self.rays = 0
+
+    def add(self, seed: int, counts: np.ndarray, seed_counts: np.ndarray | None = None,
+            bundle_count: float = 1.0) -> None:
+        """Add ``counts[p]`` more samples at every pixel (continuing its sample indices)."""
+        counts = np.ascontiguousarray(counts, dtype=np.int64).ravel()
+        n_bdpt = np.zeros((self.height, self.width)) if seed_counts is None else np.ascontiguousarray(
+            seed_counts, dtype=np.float64).reshape(self.height, self.width)
+        bad = np.zeros(counts.shape[0], dtype=np.int64)
+        rays = np.zeros(counts.shape[0], dtype=np.int64)
+        self._block_splats[...] = 0.0
+        combined_pass(self.kernel_scene, np.uint64(seed), self.counts.copy(), counts, self.tag, self.param, n_bdpt,
+                      float(bundle_count), self.camera, self._block_splats, self.seed_weight, bad, rays)
+        self.splats += self._block_splats.sum(axis=0)
+        self.counts += counts
+        self.bad_samples += int(bad.sum())
+        self.rays += int(rays.sum())
+
+    def image(self, kind: int) -> np.ndarray:
+        """Mean of class ``kind``: camera side per own sample count, splats per light path."""
+        n = self.counts.reshape(self.height, self.width, 1)
+        camera = np.where(n > 0, self.camera[kind] / np.maximum(n, 1), 0.0)
+        light_paths = int(self.counts.sum())
+        if light_paths == 0:
+            return camera
+        return camera + self.splats[kind] * (self.width * self.height / light_paths)
+
+    def seed_weight_image(self) -> np.ndarray:
+        """Contribution-weighted mean seed weight of BDPT per pixel (camera side)."""
+        total = self.seed_weight[..., 1]
+        return np.where(total != 0, self.seed_weight[..., 0] / np.where(total != 0, total, 1.0), 0.0)
+
+
+@dataclass
+class Pilot:
+    """What the pilot measured: per-pixel variances and means, costs, seconds."""
+
+    var_bdpt: np.ndarray  # per-sample variance of BDPT's smooth class, [H, W]
+    var_bundles: np.ndarray  # per-iteration variance of the ray-bundle image, [H, W]
+    mean: np.ndarray  # BDPT pilot mean (both classes), [H, W, 3]
+    smooth_batches: np.ndarray  # [B, H, W, 3] one-sample images of the smooth class
+    specular_batches: np.ndarray  # [B, H, W, 3]
+    cost_bdpt: float  # seconds per BDPT pixel sample
+    cost_iteration: float  # seconds per ray-bundle iteration
+    seconds: float
+
+
+@dataclass
+class Plan:
+    """Per round: real BDPT samples per pixel and ray-bundle iterations, with the weights they imply."""
+
+    bdpt_rate: np.ndarray  # [H, W]
+    iterations_rate: float
+    weight_bdpt: np.ndarray  # prefix weight of BDPT's smooth class, [H, W]
+    predicted_variance: float  # objective per round's budget
+
+
+class CombinedRenderer:
+    """BDPT + ray bundles on one scene: :meth:`run_pilot`, :meth:`plan`, :meth:`run_rounds`, :meth:`images`.
+
+    Options: ``weights`` ("prefix" or "seed"), ``objective`` ("relative": minimise the
+    relative MSE, "absolute": the variance sum), ``pilot_spp`` (BDPT pilot images, 8),
+    ``pilot_iterations`` (ray-bundle pilot, 64, batch means of 8), ``min_spp`` (BDPT samples
+    every pixel gets, 1: the specular class needs them), ``bdpt_heuristic`` ("power"),
+    ``pool_bdpt`` / ``pool_bundles`` (radius in pixels over which pilot variances are pooled,
+    1 and 8: ray-bundle errors are smooth and their per-pixel estimates heavy-tailed),
+    ``cost_bdpt`` / ``cost_iteration`` (seconds per BDPT pixel sample and per iteration: given
+    costs replace the measured ones, which makes the allocation, and so the image, reproducible),
+    and the ray-bundle options ``patches``, ``lines``, ``eye_spp``, ``burn_in``.
+    """
+
+    def __init__(self, kernel_scene: KernelScene, seed: int = 0, weights: str = "prefix",
+                 objective: str = "relative", pilot_spp: int = 8, pilot_iterations: int = 64, min_spp: int = 1,
+                 bdpt_heuristic: str = "power", patches: int = 25_000, lines: int = 256, eye_spp: int = 4,
+                 burn_in: int = 16, pool_bdpt: int = 1, pool_bundles: int = 8, cost_bdpt: float | None = None,
+                 cost_iteration: float | None = None):
+        if weights not in WEIGHTINGS:
+            raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
+        if objective not in OBJECTIVES:
+            raise ValueError(f"combined: objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+        for name, value, low in (("pilot_spp", pilot_spp, 2), ("pilot_iterations", pilot_iterations, 16),
+                                 ("min_spp", min_spp, 1)):
+            if isinstance(value, bool) or int(value) != value or value < low:
+                raise ValueError(f"combined: {name} must be an integer >= {low}, got {value!r}")
+        self.kernel_scene = kernel_scene
+        self.seed = int(seed)
+        self.weights, self.objective = weights, objective
+        self.pilot_spp, self.pilot_iterations, self.min_spp = int(pilot_spp), int(pilot_iterations), int(min_spp)
+        self.bdpt_heuristic = bdpt_heuristic
+        self.pool_bdpt, self.pool_bundles = int(pool_bdpt), int(pool_bundles)
+        for name, value in (("cost_bdpt", cost_bdpt), ("cost_iteration", cost_iteration)):
+            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"combined: {name} must be a positive number of seconds, got {value!r}")
+        self.given_costs = (cost_bdpt, cost_iteration)
+        self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in)
+        cam = kernel_scene.camera
+        self.height, self.width = cam.height, cam.width
+        self.pilot: Pilot | None = None
+        self.planned: Plan | None = None
+        self.bdpt = BDPTImages(kernel_scene, bdpt_heuristic)
+        self.bundles: RayBundleIteration | None = None
+        self.bundle_total = np.zeros((self.height, self.width, 3))
+        self.bundle_weighted = np.zeros((self.height, self.width, 3))
+        self.bundle_weight = np.zeros((self.height, self.width))
+        self.bundle_iterations = 0
+        self.rounds = 0
+        self.main_seconds = 0.0
+
+    def compile(self) -> float:
+        """Compile (or load) every kernel on empty work, so that the pilot times only rendering."""
+        start = time.perf_counter()
+        BDPTImages(self.kernel_scene, self.bdpt_heuristic).add(0, np.zeros(self.height * self.width, dtype=np.int64))
+        probe = RayBundleIteration(self.kernel_scene, patches=len(self.kernel_scene.mesh.triangles), lines=2,
+                                   eye_spp=1, burn_in=0, incoming_terms=self.weights == "seed")
+        probe.step_terms() if self.weights == "seed" else probe.step()
+        return time.perf_counter() - start
+
+    # -- 1. pilot -------------------------------------------------------------------------
+
+    def run_pilot(self) -> Pilot:
+        """Independent BDPT images and a ray-bundle chain on the pilot seeds; variances and costs."""
+        pixels = self.height * self.width
+        seed = _stream(self.seed, _PILOT_STREAM)
+        start = time.perf_counter()
+        smooth, specular = [], []
+        ones = np.ones(pixels, dtype=np.int64)
+        for batch in range(self.pilot_spp):
+            images = BDPTImages(self.kernel_scene, self.bdpt_heuristic)
+            images.counts[:] = batch  # batch b takes sample index b of every pixel
+            images.add(seed, ones)
+            images.counts[:] = 1
+            smooth.append(images.image(SMOOTH))
+            specular.append(images.image(SPECULAR))
+        bdpt_seconds = time.perf_counter() - start
+        smooth, specular = np.array(smooth), np.array(specular)
+        var_bdpt = box_filter(smooth.mean(axis=3).var(axis=0, ddof=1), self.pool_bdpt)
+        chain = RayBundleIteration(self.kernel_scene, seed=seed, **self.bundle_options)
+        chain.run_burn_in()
+        chain.batches = BatchMeans(chain.total.shape, batch=max(1, self.pilot_iterations // 8))
+        started = time.perf_counter()
+        chain.iterate(self.pilot_iterations)
+        iteration_seconds = (time.perf_counter() - started) / self.pilot_iterations
+        var_bundles = box_filter(chain.variance().mean(axis=2) * self.pilot_iterations, self.pool_bundles)
+        cost_bdpt, cost_iteration = self.given_costs
+        self.pilot = Pilot(var_bdpt, var_bundles, (smooth + specular).mean(axis=0), smooth, specular,
+                           cost_bdpt or bdpt_seconds / (self.pilot_spp * pixels), cost_iteration or iteration_seconds,
+                           time.perf_counter() - start)
+        return self.pilot
+
+    # -- 2. allocation --------------------------------------------------------------------
+
+    def plan(self) -> Plan:
+        """Real counts per round (the cost of one BDPT sample per pixel) and the prefix weights."""
+        if self.pilot is None:
+            self.run_pilot()
+        pilot = self.pilot
+        a, b = precisions(pilot.var_bdpt), precisions(pilot.var_bundles)
+        importance = None
+        if self.objective == "relative":
+            importance = 1.0 / (pilot.mean.mean(axis=2) ** 2 + RELMSE_EPSILON)
+        model = PixelVarianceModel(a.ravel(), b.ravel(), None if importance is None else importance.ravel())
+        round_budget = pilot.cost_bdpt * self.height * self.width
+        if model.covered.any():
+            found = solve_pixels(model, pilot.cost_bdpt, pilot.cost_iteration, round_budget)
+            rate, iterations, variance = found.sampler_counts.reshape(a.shape), found.iterations, found.variance
+        else:  # nothing to weigh: BDPT alone
+            rate, iterations, variance = np.ones(a.shape), 0.0, 0.0
+        self.planned = Plan(rate, iterations, prefix_weight(rate, a, iterations, b), variance)
+        return self.planned
+
+    # -- 3. main run ----------------------------------------------------------------------
+
+    def _target_counts(self, rounds: int) -> tuple[np.ndarray, int]:
+        plan = self.planned
+        bdpt = np.maximum(self.min_spp, np.floor(rounds * plan.bdpt_rate + 0.5)).astype(np.int64)
+        return bdpt, int(math.floor(rounds * plan.iterations_rate + 0.5))
+
+    def run_rounds(self, n: int = 1) -> None:
+        """Run ``n`` more rounds of the main run (pilot and plan first if not done)."""
+        if self.planned is None:
+            self.plan()
+        start = time.perf_counter()
+        seed = _stream(self.seed, _MAIN_STREAM)
+        for _ in range(int(n)):
+            self.rounds += 1
+            bdpt_target, iterations_target = self._target_counts(self.rounds)
+            more = bdpt_target.ravel() - self.bdpt.counts
+            if more.any():
+                self.bdpt.add(seed, np.maximum(more, 0), self.planned.bdpt_rate, self.planned.iterations_rate)
+            if iterations_target > self.bundle_iterations:
+                self._iterate_bundles(seed, iterations_target - self.bundle_iterations)
+        self.main_seconds += time.perf_counter() - start
+
+    def _iterate_bundles(self, seed: int, n: int) -> None:
+        if self.bundles is None:
+            self.bundles = RayBundleIteration(self.kernel_scene, seed=seed, incoming_terms=self.weights == "seed",
+                                              **self.bundle_options)
+            self.bundles.run_burn_in()
+        chain = self.bundles
+        for _ in range(n):
+            if self.weights == "seed":
+                radiance, w_eye, incoming_rw, incoming_rb = chain.step_terms()
+                weight = self._bundle_seed_weights(w_eye, incoming_rw, incoming_rb)
+                frame = self._per_pixel(np.where(np.isfinite(radiance), radiance, 0.0))
+                weighted = self._per_pixel(np.where(np.isfinite(radiance), radiance, 0.0) * weight[:, None])
+                self.bundle_weight += self._per_pixel(weight[:, None])[..., 0]
+            else:
+                frame = chain.step()
+                frame = np.where(np.isfinite(frame), frame, 0.0)
+                weighted = frame
+            self.bundle_total += frame
+            self.bundle_weighted += weighted
+            self.bundle_iterations += 1
+
+    def _per_pixel(self, values: np.ndarray) -> np.ndarray:
+        spp = self.bundles.eye_spp
+        return values.reshape(self.height, self.width, spp, -1).mean(axis=2)
+
+    def _bundle_seed_weights(self, w_eye, incoming_rw, incoming_rb) -> np.ndarray:
+        """Seed weight of ray bundles per eye sample with ``N_1 = n_p`` of its pixel (eq. (C.5)).
+
+        The counts enter the core's heuristic through the sums: ``v_k = N_k / S_k`` is
+        ``1 / (S_k / N_k)``, so each ``I_k`` is divided by its count and the core gets unit counts.
+        A pixel without planned BDPT samples gives the ray bundles the whole weight.
+        """
+        n_bdpt = np.repeat(self.planned.bdpt_rate.ravel(), self.bundles.eye_spp)[:, None]
+        n_bundles = max(self.planned.iterations_rate, np.finfo(float).tiny)
+        scaled_rw = incoming_rw / np.where(n_bdpt > 0, n_bdpt, 1.0)
+        weights = seed_weights((1.0, 1.0), w_eye, scaled_rw, incoming_rb / n_bundles)[1]
+        return np.where(n_bdpt[:, 0] > 0, weights, 1.0)
+
+    # -- 4. the weighted sum --------------------------------------------------------------
+
+    def images(self) -> dict[str, np.ndarray]:
+        """``bdpt``, ``bdpt_weighted``, ``raybundle``, ``raybundle_weighted``, ``combined``,
+        ``weight_bdpt`` and ``weight_raybundle`` ([H, W] weights), all from the main run."""
+        bdpt = self.bdpt.image(SMOOTH) + self.bdpt.image(SPECULAR)
+        iterations = max(self.bundle_iterations, 1)
+        bundles = self.bundle_total / iterations
+        if self.weights == "prefix":
+            w = self.planned.weight_bdpt if self.bundle_iterations else np.ones((self.height, self.width))
+            bdpt_weighted = self.bdpt.image(SPECULAR) + w[..., None] * self.bdpt.image(SMOOTH)
+            bundles_weighted = (1.0 - w[..., None]) * bundles
+            weight_bdpt, weight_bundles = w, 1.0 - w
+        else:
+            bdpt_weighted = self.bdpt.image(SEED)
+            bundles_weighted = self.bundle_weighted / iterations
+            weight_bdpt = self.bdpt.seed_weight_image()
+            weight_bundles = self.bundle_weight / iterations if self.bundle_iterations else np.zeros_like(weight_bdpt)
+        combined = bdpt_weighted + bundles_weighted
+        return dict(bdpt=bdpt, bdpt_weighted=bdpt_weighted, raybundle=bundles, raybundle_weighted=bundles_weighted,
+                    combined=combined, weight_bdpt=weight_bdpt, weight_raybundle=weight_bundles)
+
+    def predicted_variance(self) -> np.ndarray:
+        """Variance of each pixel of the prefix-weighted image from the pilot, [H, W, 3].
+
+        ``var(D + w S) / n_p + (1 - w)^2 var_r / M`` with the per-sample variance of
+        ``D + w S`` from the pilot images (the classes share their samples).
+        """
+        pilot, w = self.pilot, self.planned.weight_bdpt[..., None]
+        if self.weights != "prefix":
+            w = np.ones_like(w)
+        bdpt_part = (pilot.specular_batches + w * pilot.smooth_batches).var(axis=0, ddof=1)
+        n = self.bdpt.counts.reshape(self.height, self.width, 1)
+        variance = bdpt_part / np.maximum(n, 1)
+        if self.bundle_iterations:
+            variance = variance + (1.0 - w) ** 2 * pilot.var_bundles[..., None] / self.bundle_iterations
+        return variance
+
+    @property
+    def bad_samples(self) -> int:
+        """Non-finite samples dropped (BDPT estimates)."""
+        return self.bdpt.bad_samples
+
+
+@dataclass
+class CombinedResult:
+    """A finished combined render: the images of :meth:`CombinedRenderer.images` and its figures."""
+
+    images: dict
+    variance: np.ndarray
+    pilot: Pilot
+    plan: Plan
+    rounds: int
+    bdpt_spp_mean: float
+    iterations: int
+    seconds: float
+    main_seconds: float
+    compile_seconds: float
+    weights: str
+
+    @property
+    def image(self) -> np.ndarray:
+        return self.images["combined"]
+
+
+def render_combined(kernel_scene: KernelScene, seconds: float | None = None, rounds: int | None = None,
+                    seed: int = 0, **options) -> CombinedResult:
+    """Pilot, allocation and main run within ``seconds`` (pilot included) or for ``rounds`` rounds."""
+    if (seconds is None) == (rounds is None):
+        raise ValueError("render_combined: give exactly one of seconds and rounds")
+    if seconds is not None and not seconds > 0:
+        raise ValueError(f"render_combined: seconds must be positive, got {seconds!r}")
+    if rounds is not None and (int(rounds) != rounds or rounds < 1):
+        raise ValueError(f"render_combined: rounds must be a positive integer, got {rounds!r}")
+    engine = CombinedRenderer(kernel_scene, seed=seed, **options)
+    compile_seconds = engine.compile()
+    start = time.perf_counter()
+    engine.plan()
+    if rounds is not None:
+        engine.run_rounds(int(rounds))
+    else:
+        engine.run_rounds(1)
+        while True:
+            left = seconds - (time.perf_counter() - start)
+            per_round = engine.main_seconds / engine.rounds
+            if left < per_round:
+                break
+            engine.run_rounds(max(1, int(left / per_round) // 2))
+    return CombinedResult(engine.images(), engine.predicted_variance(), engine.pilot, engine.planned, engine.rounds,
+                          float(engine.bdpt.counts.mean()), engine.bundle_iterations, time.perf_counter() - start,
+                          engine.main_seconds, compile_seconds, engine.weights)

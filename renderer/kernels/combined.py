@@ -1,0 +1,205 @@
+"""BDPT for the combined renderer: per-pixel sample counts, contributions split by what ray bundles can do.
+
+The strategies are BDPT's own (:mod:`renderer.kernels.bdpt`: the same walks, connections and
+MIS weights); this kernel differs in what it records of each weighted strategy estimate
+``c = w_st * value`` of a path ``z``:
+
+* **class**: *specular* when an interior vertex of ``z`` went on through an ideal-mirror
+  lobe (a camera walk vertex ``1 .. t-2`` or a light walk vertex ``1 .. s-2`` with
+  ``delta = 1``), else *smooth*. Ray bundles draw global directions, so their density of a
+  specular path is zero (docs/raybundle.md): the combined renderer gives those to BDPT alone
+  and weights only the smooth class (docs/combined.md, eq. (C.1)).
+* **the seed weight** (THEORY.md section 5, docs/combined.md eq. (C.5)), through the core's
+  :func:`misseries.kernels.weights.seed_path_weights`. A camera sample is one path of the
+  seed: its sums ``S_1 = sum c^2 p~`` and ``S_2 = sum c^2 p~^2 (2 pi)^j`` over its connected
+  paths (``c`` an estimate, RGB mean, ``p~`` the random-walk density ``prod f |cos|`` of its
+  path from the eye, ``j`` its reflections; the convention of :mod:`renderer.adapters.bdpt`)
+  give ``v_k = N_k / S_k`` and one weight for everything the sample carries. A light-tracing
+  splat is a path of its own (one term).
+
+Pixel ``p`` takes samples ``start[p] .. start[p] + count[p] - 1`` (keys of ``(seed, p, s)``),
+so counts may differ per pixel. Camera-side estimates land in ``camera[kind]`` of their pixel,
+splats in ``block_splats[b, kind]`` of their block (fixed order, thread-count independent),
+with ``kind`` in :data:`SMOOTH`, :data:`SPECULAR`, :data:`SEED` (the seed-weighted estimate of
+both classes). ``seed_weight[p] += (w_1 mean(c), mean(c))`` of the camera-side estimates gives the
+contribution-weighted mean seed weight per pixel. Non-finite estimates are dropped and counted.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import prange
+
+from misseries.kernels.weights import seed_path_weights
+
+from . import vec
+from .bdpt import _LIGHT_STREAM, _connect, _hit_emitter, _local, _next_event, _to_camera, _walk_density
+from .bdpt_walk import DELTA, MAX_VERTICES, N_FIELDS, camera_subpath, incoming, light_subpath, material, new_subpath, position
+from .bsdf import bsdf_eval
+from .bvh import new_stack
+from .data import KernelScene
+from .jit import jit, parallel_jit
+from .rng import mix64, sample_key
+
+SMOOTH, SPECULAR, SEED = 0, 1, 2
+KINDS = 3
+_TWO_PI = 2.0 * math.pi
+
+
+@jit
+def _light_to_camera_density(mats, light, s, eye):
+    """``f |cos|`` of light vertex ``s - 1`` seen from the eye (cosine on its light side)."""
+    if s < 2:
+        return 1.0
+    d = vec.normalize(vec.sub(eye, position(light, s - 1)))
+    wi = _local(light, s - 1, d)
+    wo = _local(light, s - 1, incoming(light, s - 1))
+    f = bsdf_eval(mats, material(light, s - 1), wi, wo)
+    return (f[0] + f[1] + f[2]) / 3.0 * abs(wo[2])
+
+
+@jit
+def _mirror_flags(verts, n, flags):
+    """``flags[k]``: some vertex ``1 .. k`` of the walk went on through a mirror lobe."""
+    flags[0] = False
+    for k in range(1, n):
+        flags[k] = flags[k - 1] or verts[k, DELTA] != 0.0
+
+
+@jit
+def _seed_weight(sum_bdpt, sum_bundles, n_bdpt, n_bundles, scratch):
+    """BDPT's seed weight ``v_1 / (v_1 + v_2)``, ``v_k = N_k / S_k`` (eq. (C.5)), by the core's kernel.
+
+    ``scratch`` is ``(pdfs [2, 1, 1], terms [1, 1], counts [2], length [1], out [2, 1])``; the
+    sums enter as one term of value 1 and density ``1 / S_k``, whose sum is exactly ``S_k``.
+    """
+    pdfs, terms, counts, length, out = scratch
+    carries = sum_bdpt > 0.0 and sum_bundles > 0.0 and math.isfinite(sum_bdpt) and math.isfinite(sum_bundles)
+    pdfs[0, 0, 0] = 1.0 / sum_bdpt if carries else 1.0
+    pdfs[1, 0, 0] = 1.0 / sum_bundles if carries else 1.0
+    terms[0, 0] = 1.0 if carries else 0.0
+    counts[0], counts[1] = n_bdpt, n_bundles
+    length[0] = 1
+    seed_path_weights(pdfs, terms, counts, length, out)
+    return out[0, 0]
+
+
+@jit
+def _add(images, kind, row, col, value, scale):
+    for c in range(3):
+        images[kind, row, col, c] += value[c] * scale
+
+
+@jit
+def _mean(rgb):
+    return (rgb[0] + rgb[1] + rgb[2]) / 3.0
+
+
+@jit
+def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag, param, n_bdpt_image, n_bundles,
+                    mirror_cam, mirror_light, scratch, camera, splat, seed_weight):
+    """One pixel sample into ``camera[kind]`` and ``splat[kind]``; returns ``(rays, dropped)``."""
+    mats, max_depth = scene.materials, scene.max_depth
+    cap_cam = MAX_VERTICES if max_depth < 0 else min(MAX_VERTICES, max_depth + 1)
+    cap_light = MAX_VERTICES if max_depth < 0 else min(MAX_VERTICES, max_depth)
+    n_cam, rays = camera_subpath(scene, key, row, col, cam, cap_cam, stack)
+    n_light, light_rays = light_subpath(scene, mix64(key ^ _LIGHT_STREAM), light, cap_light, stack)
+    rays += light_rays
+    _mirror_flags(cam, n_cam, mirror_cam)
+    _mirror_flags(light, n_light, mirror_light)
+    eye = (scene.camera.frame[0, 0], scene.camera.frame[0, 1], scene.camera.frame[0, 2])
+    dropped = 0
+    sample = (0.0, 0.0, 0.0)
+    sum_bdpt, sum_bundles = 0.0, 0.0
+    for t in range(1, n_cam + 1):
+        for s in range(0, n_light + 1):
+            depth = s + t - 1
+            if depth < 1 or (max_depth >= 0 and depth > max_depth):
+                continue
+            r, c = row, col
+            end_density = 1.0
+            traced = 0
+            if t == 1:
+                value, weight, r, c, traced = _to_camera(scene, light, s, cam, stack, ratios, ones, tag, param,
+                                                         False)
+                end_density = _light_to_camera_density(mats, light, s, eye)
+            elif s == 0:
+                value, weight = _hit_emitter(scene, cam, t, light, ratios, ones, tag, param)
+            elif s == 1:
+                value, weight, traced, end_density = _next_event(scene, cam, t, nee, key, stack, ratios, ones, tag,
+                                                                 param)
+            else:
+                value, weight, traced, end_density = _connect(scene, light, s, cam, t, stack, ratios, ones, tag,
+                                                              param)
+            rays += traced
+            if weight <= 0.0:
+                continue
+            estimate = vec.scale(value, weight)
+            if not vec.is_finite(estimate):
+                dropped += 1
+                continue
+            specular = (t >= 3 and mirror_cam[t - 2]) or (s >= 3 and mirror_light[s - 2])
+            kind = SPECULAR if specular else SMOOTH
+            density = _walk_density(cam, t - 2) * end_density * _walk_density(light, s - 2)
+            m = _mean(estimate)
+            s_bdpt = m * m * density
+            s_bundles = s_bdpt * density * _TWO_PI ** (depth - 1)
+            if t == 1:
+                _add(splat, kind, r, c, estimate, 1.0)
+                w = _seed_weight(s_bdpt, s_bundles, n_bdpt_image[r, c], n_bundles, scratch)
+                _add(splat, SEED, r, c, estimate, w)
+            else:
+                _add(camera, kind, row, col, estimate, 1.0)
+                sample = vec.add(sample, estimate)
+                sum_bdpt += s_bdpt
+                sum_bundles += s_bundles
+    w = _seed_weight(sum_bdpt, sum_bundles, n_bdpt_image[row, col], n_bundles, scratch)
+    _add(camera, SEED, row, col, sample, w)
+    mean = _mean(sample)
+    seed_weight[row, col, 0] += w * mean
+    seed_weight[row, col, 1] += mean
+    return rays, dropped
+
+
+@jit
+def combined_pass(scene, seed, start, count, tag, param, n_bdpt_image, n_bundles, camera, block_splats, seed_weight,
+                  bad, rays):
+    """Add samples ``start[p] .. start[p] + count[p] - 1`` of every pixel ``p`` (flat row-major index).
+
+    ``camera`` is [KINDS, H, W, 3], ``block_splats`` [B, KINDS, H, W, 3], ``seed_weight``
+    [H, W, 2]; ``n_bdpt_image`` [H, W] and ``n_bundles`` are the seed weights' ``N_1`` per pixel
+    and ``N_2``. ``bad`` / ``rays`` count per pixel.
+    """
+    _combined_pass_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
+                            scene.max_depth, scene.rr_depth, seed, start, count, tag, param, n_bdpt_image, n_bundles,
+                            camera, block_splats, seed_weight, bad, rays)
+
+
+@parallel_jit
+def _combined_pass_parallel(mesh, materials, emitters, bvh, lights, camera_data, max_depth, rr_depth, seed, start,
+                            count, tag, param, n_bdpt_image, n_bundles, camera, block_splats, seed_weight, bad, rays):
+    width = camera_data.width
+    n_pixels = width * camera_data.height
+    n_blocks = block_splats.shape[0]
+    per_block = (n_pixels + n_blocks - 1) // n_blocks
+    for b in prange(n_blocks):
+        scene = KernelScene(mesh, materials, emitters, bvh, lights, camera_data, max_depth, rr_depth)
+        stack = new_stack()
+        cam, light, nee = new_subpath(), new_subpath(), np.zeros((1, N_FIELDS))
+        ratios = np.zeros(2 * MAX_VERTICES + 2)
+        ones = np.ones(2 * MAX_VERTICES + 2)
+        mirror_cam = np.zeros(MAX_VERTICES, dtype=np.bool_)
+        mirror_light = np.zeros(MAX_VERTICES, dtype=np.bool_)
+        scratch = (np.zeros((2, 1, 1)), np.zeros((1, 1)), np.zeros(2), np.zeros(1, dtype=np.int64), np.zeros((2, 1)))
+        splat = block_splats[b]
+        for pixel in range(b * per_block, min(n_pixels, (b + 1) * per_block)):
+            row, col = pixel // width, pixel % width
+            for s in range(start[pixel], start[pixel] + count[pixel]):
+                key = sample_key(seed, pixel, s)
+                traced, dropped = combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag,
+                                                  param, n_bdpt_image, n_bundles, mirror_cam, mirror_light, scratch,
+                                                  camera, splat, seed_weight)
+                rays[pixel] += traced
+                bad[pixel] += dropped

@@ -1,0 +1,161 @@
+"""The combined renderer: class split, known answers with and without mirror lobes, guards, technique.
+
+Error bars come from independent renders (each with its own pilot and main run, seeds
+0, 1, ...): with K renders the mean's t-statistic has K - 1 degrees of freedom, and each
+check uses the Student-t threshold at a family false-failure probability of 1e-6 (Sidak
+over the channels), as the BDPT tests do. The ray bundles' converged answer in these
+enclosures is within 0.5% of the exact one (their known-answer test), so the combined
+image may differ from the exact answer by that share of the ray-bundle weight on top.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from renderer.bdpt import BDPT
+from renderer.combined import BDPTImages, CombinedRenderer, box_filter, precisions, prefix_weight, render_combined
+from renderer.film import Film
+from renderer.kernels.combined import SEED, SMOOTH, SPECULAR
+from renderer.kernels.data import prepare_scene
+from renderer.render import render
+from tests.conftest import long_scale
+from tests.renderer.handmade import blend, conductor, diffuse, furnace, materials
+
+FALSE_FAILURE = 1e-6
+RAY_BUNDLE_FLOOR = 0.005  # relative, the ray bundles' known-answer tolerance
+SMALL = dict(patches=200, lines=24, eye_spp=1, burn_in=8, pilot_spp=4, pilot_iterations=16, pool_bundles=2)
+
+
+def t_threshold(batches, n_tests, false_failure=FALSE_FAILURE):
+    per_test = -math.expm1(math.log1p(-false_failure) / n_tests)
+    return float(stats.t.isf(per_test / 2.0, batches - 1))
+
+
+def mixed_furnace():
+    """Closed cube, walls emit 1 and reflect by a 50/50 blend of 0.5-diffuse and a 0.5-mirror: L = 2."""
+    rows = [diffuse((0.5, 0.5, 0.5)), conductor((0.5, 0.5, 0.5)), blend(0, 1, 0.5)]
+    scene = furnace(width=6, height=6)
+    return scene._replace(materials=materials(rows), mesh=scene.mesh._replace(material=np.full_like(
+        scene.mesh.material, 2)))
+
+
+@pytest.fixture(scope="module")
+def mixed():
+    return prepare_scene(mixed_furnace())[0]
+
+
+@pytest.fixture(scope="module")
+def diffuse_furnace():
+    return prepare_scene(furnace(albedo=0.5, width=6, height=6))[0]
+
+
+def test_the_classes_add_up_to_bdpt_sample_for_sample(mixed):
+    """Same keys, same strategies: smooth + specular is BDPT's image, and the mirror class is not empty."""
+    images = BDPTImages(mixed)
+    pixels = 36
+    images.add(3, np.full(pixels, 2, dtype=np.int64))
+    film = Film(6, 6)
+    BDPT(mixed).render_pass(film, 3, 0, 2)
+    np.testing.assert_allclose(images.image(SMOOTH) + images.image(SPECULAR), film.mean(), rtol=1e-10, atol=1e-12)
+    assert images.image(SPECULAR).mean() > 0.05 * film.mean().mean()
+
+
+def test_a_scene_without_mirrors_has_no_specular_class(diffuse_furnace):
+    images = BDPTImages(diffuse_furnace)
+    images.add(0, np.full(36, 2, dtype=np.int64))
+    assert np.all(images.image(SPECULAR) == 0.0)
+    assert np.all(images.image(SMOOTH) > 0.0)
+
+
+def test_per_pixel_counts_continue_the_sample_indices(diffuse_furnace):
+    """Samples 0..1 then 2..4 equal samples 0..4 at once; a pixel with count 0 gets nothing of its own."""
+    once, twice = BDPTImages(diffuse_furnace), BDPTImages(diffuse_furnace)
+    counts = np.array([5, 0] * 18, dtype=np.int64)
+    once.add(7, counts)
+    twice.add(7, np.minimum(counts, 2))
+    twice.add(7, counts - np.minimum(counts, 2))
+    np.testing.assert_allclose(once.camera, twice.camera, rtol=1e-12, atol=0)
+    assert np.all(once.camera[SMOOTH].reshape(36, 3)[1::2] == 0.0)
+
+
+def _renders(scene, weights, renders, rounds, **options):
+    return [render_combined(scene, rounds=rounds, seed=k, weights=weights, **{**SMALL, **options})
+            for k in range(renders)]
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("scene_name", ["diffuse", "mixed"])
+def test_prefix_weights_give_the_known_answer(scene_name, diffuse_furnace, mixed):
+    """Le / (1 - albedo) = 2 in both enclosures; in the mixed one ray bundles alone are far too dark."""
+    scene = diffuse_furnace if scene_name == "diffuse" else mixed
+    renders = max(16, int(32 * long_scale()))
+    # given costs make ray-bundle iterations cheap, so that they take a large share
+    results = _renders(scene, "prefix", renders, rounds=4, cost_bdpt=1e-5, cost_iteration=3e-4)
+    per_render = np.array([r.image.mean(axis=(0, 1)) for r in results])
+    mean, se = per_render.mean(axis=0), per_render.std(axis=0, ddof=1) / math.sqrt(renders)
+    share = np.mean([r.images["weight_raybundle"].mean() for r in results])
+    limit = t_threshold(renders, 3) * se + RAY_BUNDLE_FLOOR * 2.0 * share
+    assert np.all(np.abs(mean - 2.0) <= limit), (mean, se, share)
+    if scene_name == "mixed":
+        bundles = np.mean([r.images["raybundle"].mean() for r in results])
+        assert bundles < 1.9  # the mirror paths are missing from the ray bundles
+        assert 0.05 < share < 0.95  # both techniques take part
+
+
+def test_weighted_parts_add_up_and_weights_are_shares(mixed):
+    for weights in ("prefix", "seed"):
+        result = render_combined(mixed, rounds=2, weights=weights, **SMALL)
+        images = result.images
+        np.testing.assert_allclose(images["bdpt_weighted"] + images["raybundle_weighted"], images["combined"])
+        for name in ("weight_bdpt", "weight_raybundle"):
+            assert np.all((images[name] >= 0.0) & (images[name] <= 1.0 + 1e-12)), name
+        assert np.all(np.isfinite(result.variance)) and np.all(result.variance >= 0)
+
+
+def test_seed_weights_with_no_ray_bundles_give_bdpt_everything(mixed):
+    images = BDPTImages(mixed)
+    images.add(1, np.full(36, 2, dtype=np.int64), seed_counts=np.full(36, 2.0), bundle_count=0.0)
+    np.testing.assert_allclose(images.image(SEED), images.image(SMOOTH) + images.image(SPECULAR), rtol=1e-12)
+    np.testing.assert_allclose(images.seed_weight_image(), 1.0)
+
+
+def test_guards_of_the_weights():
+    variance = np.array([[np.nan, 0.0, 4.0, np.inf]])
+    p = precisions(variance)
+    assert p[0, 0] == 0.0 and p[0, 3] == 0.0 and p[0, 2] == 0.25
+    assert np.isfinite(p[0, 1]) and p[0, 1] > 1e5
+    w = prefix_weight(np.array([1.0, 0.0, 1.0, 2.0]), np.array([0.0, 1.0, 1.0, 1.0]), 3.0,
+                      np.array([0.0, 1.0, 0.0, 2.0]))
+    assert w.tolist() == [1.0, 0.0, 1.0, 0.25]
+
+
+def test_box_filter_is_the_neighbourhood_mean():
+    image = np.arange(20.0).reshape(4, 5)
+    out = box_filter(image, 1)
+    assert out[1, 1] == pytest.approx(image[0:3, 0:3].mean())
+    assert out[0, 0] == pytest.approx(np.pad(image, 1, mode="edge")[0:3, 0:3].mean())
+
+
+def test_the_render_loop_runs_it_and_the_film_holds_the_combined_image(mixed):
+    """With given costs the allocation, and so the image, is reproducible."""
+    costs = dict(cost_bdpt=1e-5, cost_iteration=1e-4)
+    result = render(mixed, technique="combined", spp=2, progress=False, **SMALL, **costs)
+    assert result.spp == 2 and result.image.shape == (6, 6, 3)
+    direct = render_combined(mixed, rounds=2, **SMALL, **costs)
+    np.testing.assert_allclose(result.image, direct.image, rtol=1e-12)
+    np.testing.assert_allclose(result.variance, direct.variance, rtol=1e-9, atol=1e-15)
+
+
+def test_bad_options_are_refused(mixed):
+    with pytest.raises(ValueError, match="weights"):
+        CombinedRenderer(mixed, weights="maximum")
+    with pytest.raises(ValueError, match="pilot_spp"):
+        CombinedRenderer(mixed, pilot_spp=1)
+    with pytest.raises(ValueError, match="unknown options"):
+        render(mixed, technique="combined", spp=1, progress=False, colour="red")
+    with pytest.raises(ValueError, match="cost_bdpt"):
+        CombinedRenderer(mixed, cost_bdpt=-1.0)
+    with pytest.raises(ValueError, match="exactly one"):
+        render_combined(mixed)
