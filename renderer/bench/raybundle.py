@@ -4,10 +4,12 @@
    ``--lines`` (512) lines per axis, compile and set-up excluded (timed apart).
 2. *Equal time*: ray bundles, the path tracer and BDPT (when its technique is registered)
    render each scene for the same ``--seconds``; relMSE against Mitsuba's reference.
-3. *Patch counts* (``--patch-study``): cornell-box and room at three patch counts, each
-   iterated for ``--study-seconds``: relMSE, the mean error of 16x16 block means, and the
-   part of the relMSE that noise explains (from batch-mean variances); what remains is the
-   patch discretization's floor.
+3. *Patch counts* (``--patch-study``): cornell-box and room at three patch counts, on an
+   image ``--study-factor`` times smaller per axis (against the box-averaged reference, which
+   is exact for a box filter), each iterated for ``--study-seconds`` in two independent
+   halves: relMSE, the mean error of block means (16x16 pixels of the full image), and the
+   cross term of the halves' errors, whose expectation is the squared bias alone: the floor
+   the patch discretization leaves.
 
 Final line: ``raybundle_vs_path_diffuse=<relMSE ray bundle / relMSE path on cornell-box>``
 plus the per-scene ratios and the iteration rate.
@@ -31,24 +33,24 @@ def add_arguments(parser) -> None:
     parser.add_argument("--lines", type=int, default=512, help="lines per axis of a bundle (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     parser.add_argument("--patch-study", action="store_true", help="also run the three-patch-count study")
-    parser.add_argument("--study-counts", default="1500,6000,25000", help="patch counts of the study (default: %(default)s)")
-    parser.add_argument("--study-seconds", type=float, default=60.0, help="iteration time per study run (default: %(default)s)")
+    parser.add_argument("--study-counts", default="1,2500,25000",
+                        help="patch counts of the study, raised to one per triangle (default: %(default)s)")
+    parser.add_argument("--study-scenes", default="cornell-box,room", help="scenes of the study (default: %(default)s)")
+    parser.add_argument("--study-seconds", type=float, default=120.0, help="iteration time per patch count (default: %(default)s)")
+    parser.add_argument("--study-lines", type=int, default=256, help="lines per axis in the study (default: %(default)s)")
+    parser.add_argument("--study-factor", type=int, default=4, help="image size divisor in the study (default: %(default)s)")
+
+
+def block_means(image: np.ndarray, block: int = BLOCK) -> np.ndarray:
+    """Means of ``block x block`` pixel blocks (a partial last row / column of blocks is dropped)."""
+    h, w = (image.shape[0] // block) * block, (image.shape[1] // block) * block
+    return image[:h, :w].reshape(h // block, block, w // block, block, 3).mean(axis=(1, 3))
 
 
 def block_error(image: np.ndarray, reference: np.ndarray, block: int = BLOCK) -> float:
     """Mean over blocks and channels of ``|mean_b(image) - mean_b(ref)| / (mean_b(ref) + 0.01)``."""
-    h, w = (reference.shape[0] // block) * block, (reference.shape[1] // block) * block
-
-    def means(x):
-        return x[:h, :w].reshape(h // block, block, w // block, block, 3).mean(axis=(1, 3))
-
-    ref = means(reference)
-    return float(np.mean(np.abs(means(image) - ref) / (ref + 0.01)))
-
-
-def noise_relmse(variance: np.ndarray, reference: np.ndarray) -> float:
-    """The part of the relMSE that the variance of the mean explains: mean of var / (ref^2 + 0.01)."""
-    return float(np.mean(variance / (reference * reference + 0.01)))
+    ref = block_means(reference, block)
+    return float(np.mean(np.abs(block_means(image, block) - ref) / (ref + 0.01)))
 
 
 def _techniques() -> list[str]:
@@ -100,6 +102,34 @@ def _equal_time(args, names: list[str]) -> dict:
     return table
 
 
+def cross_relmse(first: np.ndarray, second: np.ndarray, reference: np.ndarray) -> float:
+    """``mean((A - ref)(B - ref) / (ref^2 + 0.01))`` of two independent renders A, B.
+
+    Its expectation is the squared bias alone (the renders' noises are independent and of
+    mean zero), plus the reference's own relMSE: the floor the discretization leaves.
+    """
+    return float(np.mean((first - reference) * (second - reference) / (reference * reference + 0.01)))
+
+
+def cross_block_relmse(first: np.ndarray, second: np.ndarray, reference: np.ndarray, block: int = BLOCK) -> float:
+    """:func:`cross_relmse` of the block means: the converged image's squared block-mean error."""
+    return cross_relmse(block_means(first, block), block_means(second, block), block_means(reference, block))
+
+
+def downsampled(scene, reference: np.ndarray, factor: int):
+    """``scene`` with a camera ``factor`` times smaller per axis, and the box-averaged reference.
+
+    With a box filter, a pixel of the small image is the mean over ``factor^2`` pixels of
+    the large one, so the two references agree exactly in expectation.
+    """
+    cam = scene.camera
+    if cam.width % factor or cam.height % factor:
+        raise ValueError(f"--study-factor: {factor} does not divide the image size {cam.width} x {cam.height}")
+    small = scene._replace(camera=cam._replace(width=cam.width // factor, height=cam.height // factor))
+    h, w = cam.height // factor, cam.width // factor
+    return small, reference.reshape(h, factor, w, factor, 3).mean(axis=(1, 3))
+
+
 def _patch_study(args) -> None:
     from renderer.compare import relmse
     from renderer.kernels.data import prepare_scene
@@ -107,19 +137,28 @@ def _patch_study(args) -> None:
     from renderer.scene.builtin import load_builtin, reference
 
     counts = [int(c) for c in args.study_counts.split(",")]
-    for name in ("cornell-box", "room"):
-        kernel_scene, _ = prepare_scene(load_builtin(name))
-        ref = reference(name)
+    print(f"# patch study: image / {args.study_factor} per axis (reference box-averaged), {args.study_lines}^2 "
+          f"lines, two independent halves of {args.study_seconds / 2:.0f} s per patch count", flush=True)
+    for name in args.study_scenes.split(","):
+        scene, ref = downsampled(load_builtin(name), reference(name), args.study_factor)
+        kernel_scene, _ = prepare_scene(scene)
         for count in counts:
-            engine = RayBundleIteration(kernel_scene, patches=count, lines=args.lines, seed=args.seed)
-            start = time.perf_counter()
-            while time.perf_counter() - start < args.study_seconds:
-                engine.iterate(8)
-            image, noise = engine.image, noise_relmse(engine.variance(), ref)
-            error = relmse(image, ref)
-            print(f"{name:12s} {engine.patches.n_patches:6d} patches, {engine.iterations:5d} iterations: relMSE "
-                  f"{error:.4g} (noise {noise:.4g}, floor {error - noise:.4g}), block error "
-                  f"{block_error(image, ref):.4g}", flush=True)
+            count = max(count, len(kernel_scene.mesh.triangles))  # at least one patch per triangle
+            halves = []
+            for half in range(2):
+                engine = RayBundleIteration(kernel_scene, patches=count, lines=args.study_lines,
+                                            seed=args.seed + 1000 * half)
+                start = time.perf_counter()
+                while time.perf_counter() - start < args.study_seconds / 2:
+                    engine.iterate(8)
+                halves.append(engine)
+            image = 0.5 * (halves[0].image + halves[1].image)
+            block = BLOCK // args.study_factor
+            floor = cross_relmse(halves[0].image, halves[1].image, ref)
+            block_floor = cross_block_relmse(halves[0].image, halves[1].image, ref, block)
+            print(f"{name:12s} {engine.patches.n_patches:6d} patches, {halves[0].iterations + halves[1].iterations:6d} "
+                  f"iterations: relMSE {relmse(image, ref):.4g}, block error {block_error(image, ref, block):.4g}; "
+                  f"converged (cross terms): relMSE {floor:.3g}, block relMSE {block_floor:.3g}", flush=True)
 
 
 def run(args) -> dict:

@@ -151,7 +151,7 @@ def _transfer_chunk(bvh, bundle, direction, resolution, shift_x, shift_y, state,
     spacing = 2.0 * radius / resolution
     weight = spacing * spacing
     e1, e2 = line_frame(d)
-    center = vec.row(bundle.center.reshape(1, 3), 0)
+    center = (bundle.center[0], bundle.center[1], bundle.center[2])
     n_lines = resolution + 1
     stack = new_stack()
     capacity = 64
@@ -239,9 +239,9 @@ def _reflection(materials, m, n_g, n_s, to_viewer, from_light):
 def bundle_reflect(scene, bundle, flux, d_in, d_out, state):
     """The next state: emission plus the received flux reflected towards ``+-d_out``.
 
-    ``flux`` arrived along ``+-d_in``; ``L_in = flux / (area cos_g)`` and the reflected
-    radiance ``2pi f cos_s L_in``; the incoming terms follow the module docstring. The
-    back of a one-sided material gets zero.
+    ``flux`` arrived along ``+-d_in``; ``L_in = flux / (area cos_g)`` (docs/raybundle.md
+    eq. 5.1) and the reflected radiance ``2pi f cos_s L_in`` (eq. 5.2); the incoming terms
+    follow eq. 5.3. The back of a one-sided material gets zero.
     """
     _reflect_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
         scene.max_depth, scene.rr_depth, bundle, flux, d_in, d_out, state)

@@ -4,8 +4,8 @@ One *sample per pixel* of the render loop is one iteration: its eye image is add
 the film, so the film's mean is the running average of the iterations (the engine is
 :class:`renderer.raybundle.RayBundleIteration`). The film's variance image treats the
 iterations as independent, which they are not (each starts from the previous state), so
-it understates the error; :meth:`renderer.raybundle.RayBundleIteration` users who need
-error bars use batch means instead (``docs/raybundle.md``).
+it understates the error; ``RayBundleIteration.variance()`` gives batch-mean variances
+instead (``docs/raybundle.md``).
 
 Options: ``patches`` (target count, default 25,000), ``max_edge`` (instead of a count),
 ``lines`` (lines per axis, default 512), ``eye_spp`` (fixed primary hits per pixel,
