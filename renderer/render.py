@@ -15,6 +15,7 @@ write debug outputs). Unknown names are imported from ``renderer.techniques.<nam
 from __future__ import annotations
 
 import importlib
+import pkgutil
 import time
 from dataclasses import dataclass
 
@@ -55,8 +56,6 @@ def technique_class(name: str) -> type:
 
 def available_techniques() -> list[str]:
     """Names of the techniques that can be loaded."""
-    import pkgutil
-
     import renderer.techniques as package
 
     names = set(_TECHNIQUES) | {m.name for m in pkgutil.iter_modules(package.__path__)}

@@ -75,7 +75,11 @@ def _check_scene(scene: Scene) -> None:
 
 
 def prepare_scene(scene: Scene) -> tuple[KernelScene, float]:
-    """Kernel tables of ``scene`` and the seconds spent building the BVH."""
+    """Kernel tables of ``scene`` and the seconds spent building the BVH.
+
+    The BVH builder is compiled (or loaded from numba's cache) on a one-triangle mesh
+    first, so the seconds reported are those of the build alone.
+    """
     _check_scene(scene)
     mesh = Mesh(
         np.ascontiguousarray(scene.mesh.positions, dtype=np.float64),
@@ -95,6 +99,7 @@ def prepare_scene(scene: Scene) -> tuple[KernelScene, float]:
         np.ascontiguousarray(mats.twosided, dtype=np.int32),
     )
     radiance = np.ascontiguousarray(scene.emitters.radiance, dtype=np.float64).reshape(-1, 3)
+    build_bvh(mesh.positions[:3], np.zeros((1, 3), dtype=np.int32))
     start = time.perf_counter()
     bvh = build_bvh(mesh.positions, mesh.triangles)
     build_seconds = time.perf_counter() - start

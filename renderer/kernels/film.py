@@ -18,12 +18,13 @@ from __future__ import annotations
 import math
 
 from .jit import jit
+from .vec import is_finite
 
 
 @jit
 def add_sample(total, total_sq, count, row, col, rgb):
     """Add one finite pixel sample; returns False (and adds nothing) for NaN / Inf."""
-    if not (math.isfinite(rgb[0]) and math.isfinite(rgb[1]) and math.isfinite(rgb[2])):
+    if not is_finite(rgb):
         return False
     for k in range(3):
         total[row, col, k] += rgb[k]
