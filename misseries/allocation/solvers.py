@@ -188,7 +188,7 @@ def round_counts(counts, costs, budget: float, minimum=None) -> np.ndarray:
     left = budget - float(np.dot(rounded, costs))
     if left < -1e-9 * budget:
         raise ValueError(f"budget: {budget} cannot pay the minimum counts {floor.tolist()} at costs {costs.tolist()}")
-    eligible = counts > 0
+    eligible = counts > 1e-9 * counts.max()  # a share a solver left at rounding noise stays zero
     while True:
         fits = eligible & (costs <= left + 1e-9 * budget)
         if not fits.any():
