@@ -20,8 +20,9 @@ The seed's section 7, in four steps:
    * ``"prefix"`` (default): eq. (C.1), ``I(p) = D_b(p) + w(p) S_b(p) + (1 - w(p)) R(p)`` with
      ``D_b`` / ``S_b`` BDPT's specular / smooth classes (:mod:`renderer.kernels.combined`),
      ``R`` the ray-bundle image and the inverse-variance first-hit weight
-     ``w = n_p a_p / (n_p a_p + M b_p)``. Fixed before the main run, so unbiased with respect
-     to the ray bundles' patch-discretized limit.
+     ``w = n_p a_p / (n_p a_p + M b_p)`` at the counts done; ``a, b`` come from the pilot and the
+     counts from the plan and the number of rounds, never from the main run's sample values,
+     so the sum is unbiased with respect to the ray bundles' patch-discretized limit.
    * ``"seed"``: the seed's path-level weights (eq. (C.5)) on every BDPT path and ray-bundle
      eye sample, with ``N_1 = n_p`` and ``N_2 = M``. Biased in general (THEORY.md section 3).
 
@@ -164,6 +165,8 @@ class Plan:
     iterations_rate: float
     weight_bdpt: np.ndarray  # prefix weight of BDPT's smooth class, [H, W]
     predicted_variance: float  # objective per round's budget
+    precision_bdpt: np.ndarray  # a_p = 1 / var_b, guarded, [H, W]
+    precision_bundles: np.ndarray  # b_p = 1 / var_r, guarded, [H, W]
 
 
 class CombinedRenderer:
@@ -174,17 +177,20 @@ class CombinedRenderer:
     ``pilot_iterations`` (ray-bundle pilot, 64, batch means of 8), ``min_spp`` (BDPT samples
     every pixel gets, 1: the specular class needs them), ``bdpt_heuristic`` ("power"),
     ``pool_bdpt`` / ``pool_bundles`` (radius in pixels over which pilot variances are pooled,
-    1 and 8: ray-bundle errors are smooth and their per-pixel estimates heavy-tailed),
+    3 and 8: ray-bundle errors are smooth and their per-pixel estimates heavy-tailed),
     ``cost_bdpt`` / ``cost_iteration`` (seconds per BDPT pixel sample and per iteration: given
     costs replace the measured ones, which makes the allocation, and so the image, reproducible),
+    ``budget`` (seconds of the whole render: the pilot then takes about ``pilot_share`` of it,
+    0.2, half per technique, within ``2 .. pilot_spp`` BDPT images and ``16 .. pilot_iterations``
+    iterations; without it the pilot has ``pilot_spp`` images and ``pilot_iterations`` iterations),
     and the ray-bundle options ``patches``, ``lines``, ``eye_spp``, ``burn_in``.
     """
 
     def __init__(self, kernel_scene: KernelScene, seed: int = 0, weights: str = "prefix",
                  objective: str = "relative", pilot_spp: int = 8, pilot_iterations: int = 64, min_spp: int = 1,
                  bdpt_heuristic: str = "power", patches: int = 25_000, lines: int = 256, eye_spp: int = 4,
-                 burn_in: int = 16, pool_bdpt: int = 1, pool_bundles: int = 8, cost_bdpt: float | None = None,
-                 cost_iteration: float | None = None):
+                 burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 8, cost_bdpt: float | None = None,
+                 cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2):
         if weights not in WEIGHTINGS:
             raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
         if objective not in OBJECTIVES:
@@ -203,6 +209,12 @@ class CombinedRenderer:
             if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"combined: {name} must be a positive number of seconds, got {value!r}")
         self.given_costs = (cost_bdpt, cost_iteration)
+        if budget is not None and not (isinstance(budget, (int, float)) and math.isfinite(budget) and budget > 0):
+            raise ValueError(f"combined: budget must be a positive number of seconds, got {budget!r}")
+        if not (isinstance(pilot_share, (int, float)) and 0 < pilot_share < 1):
+            raise ValueError(f"combined: pilot_share must lie in (0, 1), got {pilot_share!r}")
+        self.budget, self.pilot_share = budget, float(pilot_share)
+        self.patches = None  # the pilot's patches, shared with the main chain
         self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in)
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
@@ -233,28 +245,41 @@ class CombinedRenderer:
         pixels = self.height * self.width
         seed = _stream(self.seed, _PILOT_STREAM)
         start = time.perf_counter()
+        share = None if self.budget is None else 0.5 * self.pilot_share * self.budget  # seconds per technique
         smooth, specular = [], []
         ones = np.ones(pixels, dtype=np.int64)
+        batches = self.pilot_spp
         for batch in range(self.pilot_spp):
+            if batch >= batches:
+                break
             images = BDPTImages(self.kernel_scene, self.bdpt_heuristic)
             images.counts[:] = batch  # batch b takes sample index b of every pixel
             images.add(seed, ones)
             images.counts[:] = 1
             smooth.append(images.image(SMOOTH))
             specular.append(images.image(SPECULAR))
+            if batch == 0 and share is not None:
+                batches = min(self.pilot_spp, max(2, int(share / (time.perf_counter() - start))))
         bdpt_seconds = time.perf_counter() - start
         smooth, specular = np.array(smooth), np.array(specular)
         var_bdpt = box_filter(smooth.mean(axis=3).var(axis=0, ddof=1), self.pool_bdpt)
         chain = RayBundleIteration(self.kernel_scene, seed=seed, **self.bundle_options)
+        self.patches = chain.patches
         chain.run_burn_in()
-        chain.batches = BatchMeans(chain.total.shape, batch=max(1, self.pilot_iterations // 8))
+        iterations = self.pilot_iterations
+        if share is not None:
+            started = time.perf_counter()
+            chain.iterate(1)
+            left = share - (time.perf_counter() - start - bdpt_seconds)
+            iterations = min(self.pilot_iterations, max(16, int(left / (time.perf_counter() - started))))
+        chain.batches = BatchMeans(chain.total.shape, batch=max(2, iterations // 8))
         started = time.perf_counter()
-        chain.iterate(self.pilot_iterations)
-        iteration_seconds = (time.perf_counter() - started) / self.pilot_iterations
-        var_bundles = box_filter(chain.variance().mean(axis=2) * self.pilot_iterations, self.pool_bundles)
+        chain.iterate(iterations)
+        iteration_seconds = (time.perf_counter() - started) / iterations
+        var_bundles = box_filter(chain.variance().mean(axis=2) * iterations, self.pool_bundles)
         cost_bdpt, cost_iteration = self.given_costs
         self.pilot = Pilot(var_bdpt, var_bundles, (smooth + specular).mean(axis=0), smooth, specular,
-                           cost_bdpt or bdpt_seconds / (self.pilot_spp * pixels), cost_iteration or iteration_seconds,
+                           cost_bdpt or bdpt_seconds / (len(smooth) * pixels), cost_iteration or iteration_seconds,
                            time.perf_counter() - start)
         return self.pilot
 
@@ -276,7 +301,7 @@ class CombinedRenderer:
             rate, iterations, variance = found.sampler_counts.reshape(a.shape), found.iterations, found.variance
         else:  # nothing to weigh: BDPT alone
             rate, iterations, variance = np.ones(a.shape), 0.0, 0.0
-        self.planned = Plan(rate, iterations, prefix_weight(rate, a, iterations, b), variance)
+        self.planned = Plan(rate, iterations, prefix_weight(rate, a, iterations, b), variance, a, b)
         return self.planned
 
     # -- 3. main run ----------------------------------------------------------------------
@@ -304,8 +329,11 @@ class CombinedRenderer:
 
     def _iterate_bundles(self, seed: int, n: int) -> None:
         if self.bundles is None:
+            options = dict(self.bundle_options)
+            if self.patches is not None:
+                options["patches"] = self.patches
             self.bundles = RayBundleIteration(self.kernel_scene, seed=seed, incoming_terms=self.weights == "seed",
-                                              **self.bundle_options)
+                                              **options)
             self.bundles.run_burn_in()
         chain = self.bundles
         for _ in range(n):
@@ -349,7 +377,7 @@ class CombinedRenderer:
         iterations = max(self.bundle_iterations, 1)
         bundles = self.bundle_total / iterations
         if self.weights == "prefix":
-            w = self.planned.weight_bdpt if self.bundle_iterations else np.ones((self.height, self.width))
+            w = self.weight_bdpt()
             bdpt_weighted = self.bdpt.image(SPECULAR) + w[..., None] * self.bdpt.image(SMOOTH)
             bundles_weighted = (1.0 - w[..., None]) * bundles
             weight_bdpt, weight_bundles = w, 1.0 - w
@@ -362,13 +390,25 @@ class CombinedRenderer:
         return dict(bdpt=bdpt, bdpt_weighted=bdpt_weighted, raybundle=bundles, raybundle_weighted=bundles_weighted,
                     combined=combined, weight_bdpt=weight_bdpt, weight_raybundle=weight_bundles)
 
+    def weight_bdpt(self) -> np.ndarray:
+        """BDPT's prefix weight per pixel at the counts done so far, [H, W].
+
+        The counts follow from the plan and the number of rounds, never from the values of
+        the main run's samples, so weights of the counts done keep the sum unbiased; they
+        match the plan's weights once the rounding of the first rounds has worn off.
+        """
+        counts = self.bdpt.counts.reshape(self.height, self.width).astype(np.float64)
+        bdpt_rate = np.where(self.planned.bdpt_rate > 0, counts, 0.0)
+        return prefix_weight(bdpt_rate, self.planned.precision_bdpt, float(self.bundle_iterations),
+                             self.planned.precision_bundles)
+
     def predicted_variance(self) -> np.ndarray:
         """Variance of each pixel of the prefix-weighted image from the pilot, [H, W, 3].
 
         ``var(D + w S) / n_p + (1 - w)^2 var_r / M`` with the per-sample variance of
         ``D + w S`` from the pilot images (the classes share their samples).
         """
-        pilot, w = self.pilot, self.planned.weight_bdpt[..., None]
+        pilot, w = self.pilot, self.weight_bdpt()[..., None]
         if self.weights != "prefix":
             w = np.ones_like(w)
         bdpt_part = (pilot.specular_batches + w * pilot.smooth_batches).var(axis=0, ddof=1)
@@ -414,6 +454,8 @@ def render_combined(kernel_scene: KernelScene, seconds: float | None = None, rou
         raise ValueError(f"render_combined: seconds must be positive, got {seconds!r}")
     if rounds is not None and (int(rounds) != rounds or rounds < 1):
         raise ValueError(f"render_combined: rounds must be a positive integer, got {rounds!r}")
+    if seconds is not None:
+        options.setdefault("budget", seconds)
     engine = CombinedRenderer(kernel_scene, seed=seed, **options)
     compile_seconds = engine.compile()
     start = time.perf_counter()

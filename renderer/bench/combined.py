@@ -1,0 +1,120 @@
+"""The combined renderer at equal time against its parts, the path tracer and Mitsuba 3.
+
+Every technique renders every scene for the same ``--seconds`` (the combined renderer's
+pilot included; numba compile and BVH excluded for all): path, BDPT, ray bundles and the
+combined renderer with each weighting of ``--weights``; Mitsuba 3's ``path`` for the same
+seconds when it is installed (``speed`` part's child process). relMSE against the
+references. With ``--bias`` the combined renderer also renders each scene twice more,
+independently, for ``--bias-seconds``: the cross term of the two errors estimates the
+squared bias alone (``renderer.bench.raybundle.cross_relmse``): the seed weighting's bias,
+next to the prefix weighting's, which is the ray bundles' discretization floor.
+
+Final line: ``combined_vs_best_single=<max over scenes of relMSE combined / min(relMSE bdpt,
+relMSE raybundle)>`` for the first weighting of ``--weights``, then per scene the ratios to
+BDPT, ray bundles, path and Mitsuba.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+DESCRIPTION = "combined renderer: equal-time relMSE vs BDPT, ray bundles, path and Mitsuba 3; seed-weight bias"
+SINGLES = ("path", "bdpt", "raybundle")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--seconds", type=float, default=15.0,
+                        help="equal-time budget per scene and technique (default: %(default)s; the issue's figures: 30 and 120)")
+    parser.add_argument("--scenes", default="cornell-box,cornell-glossy,cornell-caustic,room",
+                        help="comma-separated built-in scenes (default: %(default)s)")
+    parser.add_argument("--weights", default="prefix,seed", help="weightings of the combined renderer, the first is "
+                        "the headline (default: %(default)s)")
+    parser.add_argument("--patches", type=int, default=10_000, help="ray-bundle patches (default: %(default)s)")
+    parser.add_argument("--lines", type=int, default=256, help="ray-bundle lines per axis (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    parser.add_argument("--no-mitsuba", action="store_true", help="do not run Mitsuba 3 even when installed")
+    parser.add_argument("--bias", action="store_true", help="also estimate each weighting's bias from two renders")
+    parser.add_argument("--bias-seconds", type=float, default=60.0, help="seconds of each bias render (default: %(default)s)")
+
+
+def _combined_options(args, weights: str, seconds: float) -> dict:
+    return {"weights": weights, "patches": args.patches, "lines": args.lines, "budget": seconds}
+
+
+def _render(scene, technique: str, seconds: float, seed: int, options: dict):
+    from renderer.render import render
+
+    return render(scene, technique=technique, seconds=seconds, seed=seed, progress=False, **options)
+
+
+def _bias(args, name: str, scene, ref, weights: str) -> tuple[float, float]:
+    """Cross-term estimate of the squared bias (relMSE units) and the block-mean bias of ``weights``."""
+    from renderer.bench.raybundle import cross_block_relmse, cross_relmse
+
+    first, second = (_render(scene, "combined", args.bias_seconds, args.seed + 100 + k,
+                             _combined_options(args, weights, args.bias_seconds)).image for k in range(2))
+    return cross_relmse(first, second, ref), cross_block_relmse(first, second, ref)
+
+
+def run(args) -> dict:
+    from renderer.bench.speed import _choose_variant, measure_mitsuba
+    from renderer.compare import relmse
+    from renderer.scene import builtin
+
+    names = [n.strip() for n in args.scenes.split(",") if n.strip()]
+    weightings = [w.strip() for w in args.weights.split(",") if w.strip()]
+    for name in names:
+        if name not in builtin.NAMES:
+            raise ValueError(f"bench combined: unknown scene '{name}'; choose from {', '.join(builtin.NAMES)}")
+    for weights in weightings:
+        if weights not in ("prefix", "seed"):
+            raise ValueError(f"bench combined: --weights takes prefix and seed, got {weights!r}")
+    if not weightings:
+        raise ValueError("bench combined: --weights names no weighting")
+    print(f"# NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'default')}, cpus={os.cpu_count()}, "
+          f"{args.seconds:g} s per technique and scene; ray bundles {args.patches} patches, {args.lines}^2 lines",
+          flush=True)
+    mitsuba = None if args.no_mitsuba else _choose_variant("auto")
+    bundle_options = {"patches": args.patches, "lines": args.lines}
+    table: dict[tuple[str, str], float] = {}
+    figures: dict = {}
+    with tempfile.TemporaryDirectory() as scratch:
+        for name in names:
+            scene, ref = builtin.load_builtin(name), builtin.reference(name)
+            runs = [(t, t, bundle_options if t == "raybundle" else {}) for t in SINGLES]
+            runs += [(f"combined-{w}", "combined", _combined_options(args, w, args.seconds)) for w in weightings]
+            for label, technique, options in runs:
+                result = _render(scene, technique, args.seconds, args.seed, options)
+                table[name, label] = relmse(result.image, ref)
+                print(f"{name:15s} {label:16s} {result.spp:5d} spp/iterations/rounds in {result.seconds:6.1f} s: "
+                      f"relMSE {table[name, label]:.4g}", flush=True)
+            if mitsuba is not None:
+                row = measure_mitsuba(name, builtin.scene_path(name), args.seconds, mitsuba, Path(scratch))
+                if "mitsuba_relmse" in row:
+                    table[name, "mitsuba"] = row["mitsuba_relmse"]
+                    print(f"{name:15s} {'mitsuba-path':16s} {row['mitsuba_spp']:5d} spp: relMSE "
+                          f"{row['mitsuba_relmse']:.4g} ({row['mitsuba_variant']})", flush=True)
+            if args.bias:
+                for weights in weightings:
+                    squared, block = _bias(args, name, scene, ref, weights)
+                    key = f"{name.replace('-', '_')}_{weights}_bias2"
+                    figures[key] = squared
+                    print(f"{name:15s} combined-{weights:7s} bias: cross-term relMSE {squared:.3g}, "
+                          f"block relMSE {block:.3g} ({args.bias_seconds:g} s renders)", flush=True)
+    if mitsuba is None:
+        print("# Mitsuba 3 not run: the combined_vs_mitsuba ratios are missing")
+    head = f"combined-{weightings[0]}"
+    ratios = {name: table[name, head] / min(table[name, "bdpt"], table[name, "raybundle"]) for name in names}
+    result = {"combined_vs_best_single": max(ratios.values())}
+    for name in names:
+        scene_key = name.replace("-", "_")
+        result[f"{scene_key}_vs_best_single"] = ratios[name]
+        for other in ("bdpt", "raybundle", "path", "mitsuba"):
+            if (name, other) in table:
+                result[f"{scene_key}_vs_{other}"] = table[name, head] / table[name, other]
+        for weights in weightings[1:]:
+            result[f"{scene_key}_{weights}_vs_{weightings[0]}"] = table[name, f"combined-{weights}"] / table[name, head]
+    result.update(figures)
+    return result
