@@ -31,6 +31,7 @@ from renderer.kernels.raybundle import (
     bundle_reflect,
     bundle_transfer,
     find_eye_samples,
+    patch_normals,
     sum_chunks,
     vertex_density,
 )
@@ -63,27 +64,21 @@ def iteration_direction(seed: int, iteration: int) -> tuple[np.ndarray, float, f
 def bundle_data(kernel_scene: KernelScene, patches: Patches) -> BundleData:
     """Kernel tables of ``patches`` on the scene, with the scene's bounding sphere."""
     mesh = kernel_scene.mesh
-    p = mesh.positions[mesh.triangles]
-    normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
-    b1, b2 = patches.patch_center[:, 0:1], patches.patch_center[:, 1:2]
-    corner_normals = mesh.normals[mesh.triangles[patches.patch_triangle]]
-    shading = (1.0 - b1 - b2) * corner_normals[:, 0] + b1 * corner_normals[:, 1] + b2 * corner_normals[:, 2]
-    length = np.linalg.norm(shading, axis=1, keepdims=True)
-    degenerate = length[:, 0] == 0.0
-    shading = np.where(degenerate[:, None], normal[patches.patch_triangle], shading / np.maximum(length, 1e-300))
+    normal = np.empty((len(mesh.triangles), 3))
+    shading = np.empty((patches.n_patches, 3))
+    patch_normals(mesh, patches.patch_triangle, patches.patch_center, normal, shading)
     lo, hi = mesh.positions.min(axis=0), mesh.positions.max(axis=0)
     center = 0.5 * (lo + hi)
     radius = float(0.5 * np.linalg.norm(hi - lo) * (1.0 + 1e-6)) or 1.0
     return BundleData(
-        np.ascontiguousarray(normal),
+        normal,
         patches.tri_n,
         patches.tri_patch_offset,
         patches.tri_vertex_offset,
         patches.lattice_to_vertex,
         patches.patch_triangle,
         patches.patch_area,
-        np.ascontiguousarray(shading),
+        shading,
         patches.vertex_patch_ptr,
         patches.vertex_patch,
         patches.vertex_patch_weight,

@@ -38,8 +38,8 @@ from .bsdf import bsdf_eval
 from .bvh import all_hits, closest_hit, new_stack
 from .camera import generate_ray
 from .data import KernelScene
-from .geometry import surface_point
 from .frame import frame_from_normal, to_local
+from .geometry import surface_point
 from .jit import jit, parallel_jit
 from .lattice import locate
 from .lights import emitted
@@ -81,6 +81,20 @@ class EyeSamples(NamedTuple):
     normal_s: np.ndarray  # [S, 3] shading normal at the hit (front side)
     to_eye: np.ndarray  # [S, 3] unit direction from the hit to the camera
     emission: np.ndarray  # [S, 3] radiance emitted towards the camera
+
+
+@jit
+def patch_normals(mesh, patch_triangle, patch_center, tri_normal, patch_normal):
+    """Geometric normal of every triangle and shading normal at every patch centroid."""
+    for t in range(mesh.triangles.shape[0]):
+        _, n_g, _ = surface_point(mesh.positions, mesh.normals, mesh.triangles, t, 1.0 / 3.0, 1.0 / 3.0)
+        for c in range(3):
+            tri_normal[t, c] = n_g[c]
+    for p in range(patch_triangle.shape[0]):
+        _, _, n_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, patch_triangle[p],
+                                  patch_center[p, 0], patch_center[p, 1])
+        for c in range(3):
+            patch_normal[p, c] = n_s[c]
 
 
 @jit
