@@ -69,6 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("part", nargs="?", help="the part to run")
     bench.add_argument("part_args", nargs=argparse.REMAINDER, help="options of the part (see: renderer bench PART --help)")
     bench.set_defaults(handler=bench_command)
+
+    from renderer import figure3, report
+
+    figure3.add_command(commands)
+    report.add_command(commands)
     return parser
 
 
