@@ -51,6 +51,7 @@ WEIGHTINGS = ("prefix", "seed")
 OBJECTIVES = ("relative", "absolute")
 SPLAT_BLOCKS = 8
 _PILOT_STREAM, _MAIN_STREAM = 0x51, 0xA7
+_PILOT_BURN_IN = 4  # the pilot chain measures variances only: a short burn-in does
 
 
 def _stream(seed: int, stream: int) -> int:
@@ -69,6 +70,16 @@ def box_filter(image: np.ndarray, radius: int) -> np.ndarray:
     h, w = image.shape
     window = summed[size:size + h, size:size + w] - summed[:h, size:size + w] - summed[size:size + h, :w] + summed[:h, :w]
     return window / (size * size)
+
+
+def masked_pool(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
+    """:func:`box_filter` of the pixels in ``mask`` only, filling the others (radius grows until it reaches some)."""
+    weight = mask.astype(np.float64)
+    while True:
+        covered = box_filter(weight, radius)
+        if np.all(covered > 0):
+            return box_filter(np.where(mask, image, 0.0), radius) / covered
+        radius += 1
 
 
 def precisions(variance: np.ndarray) -> np.ndarray:
@@ -152,6 +163,7 @@ class Pilot:
     mean: np.ndarray  # BDPT pilot mean (both classes), [H, W, 3]
     smooth_batches: np.ndarray  # [B, H, W, 3] one-sample images of the smooth class
     specular_batches: np.ndarray  # [B, H, W, 3]
+    mask: np.ndarray  # [H, W] the pixels the BDPT pilot sampled
     cost_bdpt: float  # seconds per BDPT pixel sample
     cost_iteration: float  # seconds per ray-bundle iteration
     seconds: float
@@ -183,6 +195,10 @@ class CombinedRenderer:
     ``budget`` (seconds of the whole render: the pilot then takes about ``pilot_share`` of it,
     0.2, half per technique, within ``2 .. pilot_spp`` BDPT images and ``16 .. pilot_iterations``
     iterations; without it the pilot has ``pilot_spp`` images and ``pilot_iterations`` iterations),
+    ``pilot_stride`` (the BDPT pilot samples every 2nd row and column; variances are pooled
+    over the sampled pixels), ``bundle_floor`` (4.0: a ray-bundle iteration's variance is at
+    least this times the pixel's squared mean; a short pilot chain rarely sees the rare
+    directions that carry direct light from a small lamp and would report far too little),
     and the ray-bundle options ``patches``, ``lines``, ``eye_spp``, ``burn_in``.
     """
 
@@ -190,7 +206,7 @@ class CombinedRenderer:
                  objective: str = "relative", pilot_spp: int = 8, pilot_iterations: int = 64, min_spp: int = 1,
                  bdpt_heuristic: str = "power", patches: int = 25_000, lines: int = 256, eye_spp: int = 4,
                  burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 8, cost_bdpt: float | None = None,
-                 cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2):
+                 cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2, pilot_stride: int = 2, bundle_floor: float = 4.0):
         if weights not in WEIGHTINGS:
             raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
         if objective not in OBJECTIVES:
@@ -215,6 +231,11 @@ class CombinedRenderer:
             raise ValueError(f"combined: pilot_share must lie in (0, 1), got {pilot_share!r}")
         self.budget, self.pilot_share = budget, float(pilot_share)
         self.patches = None  # the pilot's patches, shared with the main chain
+        if isinstance(pilot_stride, bool) or int(pilot_stride) != pilot_stride or pilot_stride < 1:
+            raise ValueError(f"combined: pilot_stride must be a positive integer, got {pilot_stride!r}")
+        if not (isinstance(bundle_floor, (int, float)) and math.isfinite(bundle_floor) and bundle_floor >= 0):
+            raise ValueError(f"combined: bundle_floor must be a non-negative number, got {bundle_floor!r}")
+        self.pilot_stride, self.bundle_floor = int(pilot_stride), float(bundle_floor)
         self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in)
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
@@ -240,30 +261,38 @@ class CombinedRenderer:
 
     # -- 1. pilot -------------------------------------------------------------------------
 
+    def _pilot_mask(self) -> np.ndarray:
+        """The pixels of the BDPT pilot: every ``pilot_stride``-th row and column."""
+        mask = np.zeros((self.height, self.width), dtype=bool)
+        mask[::self.pilot_stride, ::self.pilot_stride] = True
+        return mask
+
     def run_pilot(self) -> Pilot:
         """Independent BDPT images and a ray-bundle chain on the pilot seeds; variances and costs."""
-        pixels = self.height * self.width
         seed = _stream(self.seed, _PILOT_STREAM)
         start = time.perf_counter()
         share = None if self.budget is None else 0.5 * self.pilot_share * self.budget  # seconds per technique
+        mask = self._pilot_mask()
         smooth, specular = [], []
-        ones = np.ones(pixels, dtype=np.int64)
         batches = self.pilot_spp
         for batch in range(self.pilot_spp):
             if batch >= batches:
                 break
             images = BDPTImages(self.kernel_scene, self.bdpt_heuristic)
-            images.counts[:] = batch  # batch b takes sample index b of every pixel
-            images.add(seed, ones)
-            images.counts[:] = 1
+            images.counts[:] = batch  # batch b takes sample index b of the pilot's pixels
+            images.add(seed, mask.ravel().astype(np.int64))
+            images.counts[:] = mask.ravel()
             smooth.append(images.image(SMOOTH))
             specular.append(images.image(SPECULAR))
             if batch == 0 and share is not None:
                 batches = min(self.pilot_spp, max(2, int(share / (time.perf_counter() - start))))
         bdpt_seconds = time.perf_counter() - start
         smooth, specular = np.array(smooth), np.array(specular)
-        var_bdpt = box_filter(smooth.mean(axis=3).var(axis=0, ddof=1), self.pool_bdpt)
-        chain = RayBundleIteration(self.kernel_scene, seed=seed, **self.bundle_options)
+        var_bdpt = masked_pool(smooth.mean(axis=3).var(axis=0, ddof=1), mask, self.pool_bdpt)
+        mean = np.stack([masked_pool(c, mask, self.pool_bdpt) for c in (smooth + specular).mean(axis=0).transpose(2, 0, 1)],
+                        axis=2)
+        chain = RayBundleIteration(self.kernel_scene, seed=seed, **{**self.bundle_options, "burn_in": min(
+            self.bundle_options["burn_in"], _PILOT_BURN_IN)})
         self.patches = chain.patches
         chain.run_burn_in()
         iterations = self.pilot_iterations
@@ -277,9 +306,11 @@ class CombinedRenderer:
         chain.iterate(iterations)
         iteration_seconds = (time.perf_counter() - started) / iterations
         var_bundles = box_filter(chain.variance().mean(axis=2) * iterations, self.pool_bundles)
+        var_bundles = np.maximum(var_bundles, self.bundle_floor * mean.mean(axis=2) ** 2)
+        pixel_samples = len(smooth) * int(mask.sum())
         cost_bdpt, cost_iteration = self.given_costs
-        self.pilot = Pilot(var_bdpt, var_bundles, (smooth + specular).mean(axis=0), smooth, specular,
-                           cost_bdpt or bdpt_seconds / (len(smooth) * pixels), cost_iteration or iteration_seconds,
+        self.pilot = Pilot(var_bdpt, var_bundles, mean, smooth, specular, mask,
+                           cost_bdpt or bdpt_seconds / pixel_samples, cost_iteration or iteration_seconds,
                            time.perf_counter() - start)
         return self.pilot
 
@@ -411,7 +442,8 @@ class CombinedRenderer:
         pilot, w = self.pilot, self.weight_bdpt()[..., None]
         if self.weights != "prefix":
             w = np.ones_like(w)
-        bdpt_part = (pilot.specular_batches + w * pilot.smooth_batches).var(axis=0, ddof=1)
+        per_sample = (pilot.specular_batches + w * pilot.smooth_batches).var(axis=0, ddof=1)
+        bdpt_part = np.stack([masked_pool(c, pilot.mask, self.pool_bdpt) for c in per_sample.transpose(2, 0, 1)], axis=2)
         n = self.bdpt.counts.reshape(self.height, self.width, 1)
         variance = bdpt_part / np.maximum(n, 1)
         if self.bundle_iterations:

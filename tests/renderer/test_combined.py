@@ -25,7 +25,8 @@ from tests.renderer.handmade import blend, conductor, diffuse, furnace, material
 
 FALSE_FAILURE = 1e-6
 RAY_BUNDLE_FLOOR = 0.005  # relative, the ray bundles' known-answer tolerance
-SMALL = dict(patches=200, lines=24, eye_spp=1, burn_in=8, pilot_spp=4, pilot_iterations=16, pool_bundles=2)
+SMALL = dict(patches=200, lines=24, eye_spp=1, burn_in=8, pilot_spp=4, pilot_iterations=16, pool_bundles=2,
+             bundle_floor=0.0)
 
 
 def t_threshold(batches, n_tests, false_failure=FALSE_FAILURE):
