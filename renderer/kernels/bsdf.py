@@ -30,13 +30,13 @@ import math
 from renderer.scene.model import BLEND, CONDUCTOR, DIFFUSE, ROUGH_CONDUCTOR
 
 from . import vec
-from .jit import jit
+from .jit import jit_noalloc
 
 _BLACK = (0.0, 0.0, 0.0)
 _INV_PI = 1.0 / math.pi
 
 
-@jit
+@jit_noalloc
 def _front(mats, m, wi, wo):
     """Mirror (wi, wo) to the front side for a two-sided material seen from behind."""
     if mats.twosided[m] == 1 and wi[2] < 0.0:
@@ -47,7 +47,7 @@ def _front(mats, m, wi, wo):
 # --- GGX microfacet distribution (alpha used as is) ---------------------------------
 
 
-@jit
+@jit_noalloc
 def ggx_d(alpha, h):
     """GGX normal distribution D(h) per unit solid angle of h (0 below the surface)."""
     if h[2] <= 0.0:
@@ -57,7 +57,7 @@ def ggx_d(alpha, h):
     return 1.0 / (math.pi * a2 * s * s)
 
 
-@jit
+@jit_noalloc
 def ggx_g1(alpha, v, h):
     """Separable Smith shadowing G1(v) for GGX; 0 when v sees the back of the facet h."""
     if (v[0] * h[0] + v[1] * h[1] + v[2] * h[2]) * v[2] <= 0.0:
@@ -66,7 +66,7 @@ def ggx_g1(alpha, v, h):
     return 2.0 / (1.0 + math.sqrt(1.0 + alpha * alpha * tan2))
 
 
-@jit
+@jit_noalloc
 def ggx_sample_visible_normal(alpha, wi, u1, u2):
     """A microfacet normal drawn from D_wi(h) = G1(wi) max(0, wi.h) D(h) / cos(theta_i)."""
     vh = vec.normalize((alpha * wi[0], alpha * wi[1], wi[2]))
@@ -88,7 +88,7 @@ def ggx_sample_visible_normal(alpha, wi, u1, u2):
     return vec.normalize((alpha * nh[0], alpha * nh[1], max(0.0, nh[2])))
 
 
-@jit
+@jit_noalloc
 def reflect(w, h):
     """Mirror image of ``w`` about the unit normal ``h``."""
     c = 2.0 * vec.dot(w, h)
@@ -98,7 +98,7 @@ def reflect(w, h):
 # --- leaf BSDFs, directions already on the front side ---------------------------------
 
 
-@jit
+@jit_noalloc
 def _leaf_eval(mats, m, wi, wo):
     wi, wo = _front(mats, m, wi, wo)
     if wi[2] <= 0.0 or wo[2] <= 0.0:
@@ -114,7 +114,7 @@ def _leaf_eval(mats, m, wi, wo):
     return _BLACK  # CONDUCTOR: delta lobe only
 
 
-@jit
+@jit_noalloc
 def _leaf_pdf(mats, m, wi, wo):
     wi, wo = _front(mats, m, wi, wo)
     if wi[2] <= 0.0 or wo[2] <= 0.0:
@@ -130,7 +130,7 @@ def _leaf_pdf(mats, m, wi, wo):
     return 0.0
 
 
-@jit
+@jit_noalloc
 def _leaf_sample_direction(mats, m, wi, u1, u2):
     """A direction from leaf ``m``'s own sampler (front-side frame): ``(wo, ok)``."""
     flip = mats.twosided[m] == 1 and wi[2] < 0.0
@@ -153,7 +153,7 @@ def _leaf_sample_direction(mats, m, wi, u1, u2):
     return wo, True
 
 
-@jit
+@jit_noalloc
 def cosine_hemisphere(u1, u2):
     """Cosine-weighted direction on the +z hemisphere (concentric disk mapping)."""
     a = 2.0 * u1 - 1.0
@@ -171,7 +171,7 @@ def cosine_hemisphere(u1, u2):
 # --- the dispatch ---------------------------------------------------------------------
 
 
-@jit
+@jit_noalloc
 def bsdf_eval(mats, m, wi, wo):
     """f(wi, wo) of material ``m`` without the cosine (non-delta lobes only)."""
     if mats.kind[m] != BLEND:
@@ -183,7 +183,7 @@ def bsdf_eval(mats, m, wi, wo):
     return vec.add(vec.scale(f0, 1.0 - w), vec.scale(f1, w))
 
 
-@jit
+@jit_noalloc
 def bsdf_pdf(mats, m, wi, wo):
     """Solid-angle density of sampling ``wo`` given ``wi`` (non-delta lobes)."""
     if mats.kind[m] != BLEND:
@@ -195,7 +195,7 @@ def bsdf_pdf(mats, m, wi, wo):
     )
 
 
-@jit
+@jit_noalloc
 def bsdf_sample(mats, m, wi, u_lobe, u1, u2):
     """Sample ``wo`` given ``wi``: ``(wo, weight = f cos / pdf_w, pdf_w, delta)``."""
     leaf = m
@@ -224,7 +224,7 @@ def bsdf_sample(mats, m, wi, u_lobe, u1, u2):
     return wo, vec.scale(f, abs(wo[2]) / pdf_w), pdf_w, False
 
 
-@jit
+@jit_noalloc
 def has_nondelta(mats, m):
     """True unless every lobe of ``m`` is a delta lobe (then NEE cannot connect)."""
     kind = mats.kind[m]
@@ -237,7 +237,7 @@ def has_nondelta(mats, m):
     return True
 
 
-@jit
+@jit_noalloc
 def has_delta(mats, m):
     """True when ``m`` has an ideal-mirror lobe that sampling can pick."""
     kind = mats.kind[m]

@@ -23,7 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .jit import jit
+from .jit import jit, jit_noalloc
 
 N_BINS = 16
 MAX_LEAF_SIZE = 8
@@ -193,19 +193,19 @@ def _build(positions, triangles):
             node_count[:n_nodes].copy(), tri_v0, tri_e1, tri_e2, order)
 
 
-@jit
+@jit_noalloc
 def _half_area(x0, y0, z0, x1, y1, z1):
     dx, dy, dz = x1 - x0, y1 - y0, z1 - z0
     return dx * dy + dy * dz + dz * dx
 
 
-@jit
+@jit_noalloc
 def _bin_of(c, c_min, extent):
     b = int(N_BINS * (c - c_min) / extent)
     return min(max(b, 0), N_BINS - 1)
 
 
-@jit
+@jit_noalloc
 def _hit_box(bvh, node, o, inv_d, t_min, t_max):
     """Entry distance of the ray into the node's box, or inf when it misses (slab test)."""
     t0, t1 = t_min, t_max
@@ -221,7 +221,7 @@ def _hit_box(bvh, node, o, inv_d, t_min, t_max):
     return t0
 
 
-@jit
+@jit_noalloc
 def _hit_triangle(bvh, j, o, d, t_min, t_max):
     """Moller-Trumbore test of BVH slot ``j``: ``(t, b1, b2)`` with t = inf on a miss."""
     e1x, e1y, e1z = bvh.tri_e1[j, 0], bvh.tri_e1[j, 1], bvh.tri_e1[j, 2]
@@ -249,12 +249,12 @@ def _hit_triangle(bvh, j, o, d, t_min, t_max):
     return t, b1, b2
 
 
-@jit
+@jit_noalloc
 def _inverse(d):
     return (1.0 / d[0], 1.0 / d[1], 1.0 / d[2])
 
 
-@jit
+@jit_noalloc
 def closest_hit(bvh, o, d, t_min, t_max, stack):
     """First hit of the ray ``o + t d`` with t in (t_min, t_max): ``(tri, t, b1, b2)``.
 
@@ -299,7 +299,7 @@ def closest_hit(bvh, o, d, t_min, t_max, stack):
     return bvh.tri_index[best_j], best_t, best_b1, best_b2
 
 
-@jit
+@jit_noalloc
 def any_hit(bvh, o, d, t_min, t_max, stack):
     """True when some triangle is hit at a t in (t_min, t_max) (shadow rays)."""
     inv_d = _inverse(d)
@@ -328,7 +328,7 @@ def any_hit(bvh, o, d, t_min, t_max, stack):
     return False
 
 
-@jit
+@jit_noalloc
 def all_hits(bvh, o, d, t_min, t_max, stack, out_t, out_tri, out_b1, out_b2):
     """Every hit of the line ``o + t d`` on (t_min, t_max), sorted by increasing t.
 

@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import vec
-from .jit import jit
+from .jit import jit_noalloc
 
 
 class CameraData(NamedTuple):
@@ -53,13 +53,13 @@ def camera_data(camera) -> CameraData:
                       int(camera.height), float(camera.near_clip), float(4.0 * t * t / aspect))
 
 
-@jit
+@jit_noalloc
 def _axes(cam):
     f = cam.frame
     return vec.row(f, 0), vec.row(f, 1), vec.row(f, 2), vec.row(f, 3)
 
 
-@jit
+@jit_noalloc
 def generate_ray(cam, row, col, u, v):
     """Primary ray ``(origin, direction)`` through pixel (row, col) at jitter (u, v)."""
     x = (col + u) / cam.width
@@ -72,7 +72,7 @@ def generate_ray(cam, row, col, u, v):
     return vec.madd(origin, d, cam.near_clip / cos_theta), d
 
 
-@jit
+@jit_noalloc
 def _film_coordinates(cam, d):
     """(x, y) in [0, 1)^2 where direction ``d`` crosses the film, and cos theta; x = -1 if outside."""
     _, left, up, direction = _axes(cam)
@@ -88,7 +88,7 @@ def _film_coordinates(cam, d):
     return x, y, cos_theta
 
 
-@jit
+@jit_noalloc
 def camera_pdf_w(cam, d):
     """Solid-angle density of primary direction ``d`` (uniform pixels and jitter)."""
     x, _, cos_theta = _film_coordinates(cam, d)
@@ -97,7 +97,7 @@ def camera_pdf_w(cam, d):
     return 1.0 / (cam.film_area * cos_theta * cos_theta * cos_theta)
 
 
-@jit
+@jit_noalloc
 def camera_importance(cam, d):
     """Importance ``We`` of direction ``d``, normalised over the whole film (0 outside)."""
     x, _, cos_theta = _film_coordinates(cam, d)
@@ -107,7 +107,7 @@ def camera_importance(cam, d):
     return 1.0 / (cam.film_area * c2 * c2)
 
 
-@jit
+@jit_noalloc
 def camera_project(cam, p):
     """Project world point ``p`` to the film: ``(ok, row, col, d, distance)``.
 

@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import math
 
-from .jit import jit
+from .jit import jit_noalloc
 from .vec import is_finite
 
 
-@jit
+@jit_noalloc
 def add_sample(total, total_sq, count, row, col, rgb):
     """Add one finite pixel sample; returns False (and adds nothing) for NaN / Inf."""
     if not is_finite(rgb):
@@ -33,7 +33,7 @@ def add_sample(total, total_sq, count, row, col, rgb):
     return True
 
 
-@jit
+@jit_noalloc
 def accumulate_splats(splat, rows, cols, values, n_records):
     """Add records ``0 .. n_records - 1`` to ``splat`` [H, W, 3] in order.
 

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import math
 
-from .jit import jit
+from .jit import jit_noalloc
 
 
-@jit
+@jit_noalloc
 def frame_from_normal(n):
     """A right-handed orthonormal frame ``(s, t, n)`` around the unit normal ``n``."""
     sign = math.copysign(1.0, n[2])
@@ -24,7 +24,7 @@ def frame_from_normal(n):
     return (s, t, n)
 
 
-@jit
+@jit_noalloc
 def to_local(frame, v):
     """World vector ``v`` in the frame's coordinates (normal = +z)."""
     s, t, n = frame
@@ -35,7 +35,7 @@ def to_local(frame, v):
     )
 
 
-@jit
+@jit_noalloc
 def to_world(frame, v):
     """Local vector ``v`` (normal = +z) back in world coordinates."""
     s, t, n = frame

@@ -12,24 +12,24 @@ from __future__ import annotations
 import math
 
 from . import vec
-from .jit import jit
+from .jit import jit_noalloc
 
 
-@jit
+@jit_noalloc
 def triangle_vertices(positions, triangles, tri):
     """The three corner positions of triangle ``tri``."""
     i0, i1, i2 = triangles[tri, 0], triangles[tri, 1], triangles[tri, 2]
     return vec.row(positions, i0), vec.row(positions, i1), vec.row(positions, i2)
 
 
-@jit
+@jit_noalloc
 def triangle_area(positions, triangles, tri):
     """Area of triangle ``tri``."""
     p0, p1, p2 = triangle_vertices(positions, triangles, tri)
     return 0.5 * vec.length(vec.cross(vec.sub(p1, p0), vec.sub(p2, p0)))
 
 
-@jit
+@jit_noalloc
 def surface_point(positions, normals, triangles, tri, b1, b2):
     """Position, geometric normal ``n_g`` and shading normal ``n_s`` at barycentrics (b1, b2).
 
@@ -58,14 +58,14 @@ def surface_point(positions, normals, triangles, tri, b1, b2):
     return p, n_g, n_s
 
 
-@jit
+@jit_noalloc
 def sample_triangle_barycentrics(u1, u2):
     """Barycentrics (b1, b2) uniform in area over a triangle, from two uniforms."""
     r = math.sqrt(u1)
     return r * (1.0 - u2), r * u2
 
 
-@jit
+@jit_noalloc
 def offset_origin(p, n_g, w):
     """``p`` pushed off its surface along ``n_g`` to the side ``w`` leaves to.
 

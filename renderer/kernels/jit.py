@@ -4,6 +4,16 @@
 run after a change pays the compile time; ``fastmath`` stays off so that NaN / Inf guards
 and the bit-exact thread-count independence hold. ``parallel_jit`` is the same for the few
 kernels that loop over pixels with ``prange``.
+
+``jit_noalloc`` compiles without numba's reference counting (NRT). Every time a function
+takes an array out of a tuple or hands a tuple of arrays to another function, numba
+increments and decrements the arrays' reference counts with atomic instructions; for a
+kernel reading the scene tuple at every path vertex this cost several times the actual
+work (a light sample: 345 ns with, 27 ns without) and, the counters being shared, it
+serialised the threads. Kernels that allocate no array and return none only borrow the
+arrays their caller holds, so they need no counting: the hot kernels (traversal, BSDFs,
+lights, camera, film, path) use ``jit_noalloc``. A function that allocates must use
+``jit`` (numba refuses ``np.empty`` without NRT at compile time).
 """
 
 from __future__ import annotations
@@ -16,6 +26,11 @@ _OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "num
 def jit(function):
     """Compile ``function`` as a cached, GIL-free nopython kernel."""
     return njit(**_OPTIONS)(function)
+
+
+def jit_noalloc(function):
+    """Compile ``function`` like :func:`jit` without reference counting (it must not allocate)."""
+    return njit(_nrt=False, **_OPTIONS)(function)
 
 
 def parallel_jit(function):

@@ -21,7 +21,7 @@ import numpy as np
 from . import geometry, vec
 from .bsdf import cosine_hemisphere
 from .frame import frame_from_normal, to_world
-from .jit import jit
+from .jit import jit_noalloc
 
 
 class Lights(NamedTuple):
@@ -54,7 +54,7 @@ def build_lights(positions, triangles, emitter, radiance) -> Lights:
     return Lights(np.ascontiguousarray(emitting, dtype=np.int32), np.ascontiguousarray(cdf), tri_pdf_a, total)
 
 
-@jit
+@jit_noalloc
 def _select(cdf, u):
     lo, hi = 0, cdf.shape[0] - 1
     while lo < hi:
@@ -66,7 +66,7 @@ def _select(cdf, u):
     return lo
 
 
-@jit
+@jit_noalloc
 def emitted(radiance, emitter_index, n_s, w):
     """Radiance leaving an emitter point towards ``w`` (one-sided about ``n_s``)."""
     if emitter_index < 0 or vec.dot(n_s, w) <= 0.0:
@@ -74,7 +74,7 @@ def emitted(radiance, emitter_index, n_s, w):
     return vec.row(radiance, emitter_index)
 
 
-@jit
+@jit_noalloc
 def sample_light_point(scene, u_select, u1, u2):
     """A point on the lights: ``(tri, p, n_g, n_s, pdf_a)``; tri = -1 when the scene has none."""
     lights = scene.lights
@@ -88,13 +88,13 @@ def sample_light_point(scene, u_select, u1, u2):
     return tri, p, n_g, n_s, lights.tri_pdf_a[tri]
 
 
-@jit
+@jit_noalloc
 def light_pdf_a(scene, tri):
     """Area density with which :func:`sample_light_point` picks a point of triangle ``tri``."""
     return scene.lights.tri_pdf_a[tri]
 
 
-@jit
+@jit_noalloc
 def sample_emission(scene, u_select, u1, u2, u3, u4):
     """Start of a light path: ``(tri, p, n_g, n_s, w, Le, pdf_a, pdf_w)``.
 
@@ -112,7 +112,7 @@ def sample_emission(scene, u_select, u1, u2, u3, u4):
     return tri, p, n_g, n_s, w, le, pdf_a, local[2] / math.pi
 
 
-@jit
+@jit_noalloc
 def emission_pdf_w(n_s, w):
     """Solid-angle density of :func:`sample_emission`'s direction ``w`` at a point with ``n_s``."""
     c = vec.dot(n_s, w)

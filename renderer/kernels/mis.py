@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import math
 
-from .jit import jit
+from .jit import jit_noalloc
 
 
-@jit
+@jit_noalloc
 def power_heuristic(pdf_this, pdf_other):
     """``pdf_this^2 / (pdf_this^2 + pdf_other^2)``; 0 when ``pdf_this`` is 0, 1 when ``pdf_other`` is."""
     if pdf_this <= 0.0:

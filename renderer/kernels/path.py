@@ -30,7 +30,7 @@ from .data import KernelScene
 from .film import add_sample
 from .frame import frame_from_normal, to_local, to_world
 from .geometry import offset_origin, surface_point
-from .jit import jit, parallel_jit
+from .jit import jit, jit_noalloc, parallel_jit
 from .lights import emitted, light_pdf_a, sample_light_point
 from .mis import power_heuristic
 from .rng import sample_key, uniform
@@ -39,7 +39,7 @@ DIMS_PER_VERTEX = 7
 _SHADOW_EPS = 1e-6  # shadow rays stop this relative distance short of the light point
 
 
-@jit
+@jit_noalloc
 def trace_path(scene, key, row, col, stack):
     """Radiance estimate of one pixel sample and the number of rays traced."""
     mesh, mats, radiance = scene.mesh, scene.materials, scene.emitters.radiance
@@ -94,7 +94,7 @@ def trace_path(scene, key, row, col, stack):
     return total, rays
 
 
-@jit
+@jit_noalloc
 def _next_event(scene, frame, p, n_g, wi, m, key, base, stack):
     """NEE at a surface point: the MIS-weighted direct light and the rays traced (0 or 1)."""
     mesh = scene.mesh

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import jit
+from .jit import jit, jit_noalloc
 
 _WEYL = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -27,7 +27,7 @@ _S11 = np.uint64(11)
 _TO_UNIT = 1.0 / 9007199254740992.0  # 2^-53
 
 
-@jit
+@jit_noalloc
 def mix64(z):
     """Bijective avalanche of a ``uint64`` (SplitMix64 finaliser)."""
     z = (z ^ (z >> _S30)) * _M1
@@ -35,7 +35,7 @@ def mix64(z):
     return z ^ (z >> _S31)
 
 
-@jit
+@jit_noalloc
 def sample_key(seed, pixel, sample):
     """The key of one pixel sample: a hash of (seed, pixel index, sample index)."""
     h = mix64(np.uint64(seed) + _WEYL)
@@ -43,7 +43,7 @@ def sample_key(seed, pixel, sample):
     return mix64(h ^ (np.uint64(sample) * _WEYL + _WEYL))
 
 
-@jit
+@jit_noalloc
 def uniform(key, dim):
     """Dimension ``dim`` of the sample ``key``: a float64 uniform on [0, 1)."""
     bits = mix64(key ^ (np.uint64(dim) * _M2 + _WEYL))
