@@ -51,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     render.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                         help="an option of the technique, e.g. --option patches=25000 (repeatable)")
+    render.add_argument("--weights", choices=("prefix", "seed"),
+                        help="weighting of --technique combined (default: prefix; docs/combined.md)")
     render.add_argument("--debug-strategies", metavar="DIR",
                         help="bdpt: write the image of every (s, t) strategy, weighted and unweighted, as EXR into DIR")
     render.set_defaults(handler=render_command)
@@ -124,6 +126,12 @@ def render_command(args: argparse.Namespace) -> int:
     options = technique_options(args.option)
     if args.debug_strategies:
         options["debug_strategies"] = args.debug_strategies
+    if args.weights is not None:
+        if args.technique != "combined":
+            raise ValueError("--weights: only --technique combined has weightings")
+        options["weights"] = args.weights
+    if args.technique == "combined" and args.time is not None:
+        options.setdefault("budget", args.time)  # the pilot takes its share of the time budget
     result = render_module.render(scene, technique=args.technique, spp=args.spp, seconds=args.time, seed=args.seed,
                                   progress=not args.quiet, **options)
     if result.spp == 0:
