@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from renderer.kernels.data import KernelScene
+from renderer.kernels.firstshot import PatchLightSamples, eye_first_shot, new_patch_samples, patch_first_shot
 from renderer.kernels.raybundle import (
     ALL_CHANNELS,
     N_CHUNKS,
@@ -42,6 +43,8 @@ DEFAULT_PATCHES = 25_000
 DEFAULT_LINES = 512
 DEFAULT_EYE_SPP = 4
 DEFAULT_BURN_IN = 16
+DEFAULT_FIRST_SHOT_EYE = 16  # light samples per eye sample (64 per pixel at 4 eye samples)
+DEFAULT_FIRST_SHOT_PATCH = 16  # fixed light samples per patch
 _DIRECTION_STREAM = 2**40  # the "pixel" index of the per-iteration random numbers
 
 
@@ -87,8 +90,13 @@ def bundle_data(kernel_scene: KernelScene, patches: Patches) -> BundleData:
     )
 
 
-def eye_samples(kernel_scene: KernelScene, bundle: BundleData, eye_spp: int, seed: int) -> EyeSamples:
-    """The fixed primary hits: ``eye_spp`` jittered samples per pixel."""
+def eye_samples(kernel_scene: KernelScene, bundle: BundleData, eye_spp: int, seed: int,
+                first_shot_samples: int = 0) -> EyeSamples:
+    """The fixed primary hits: ``eye_spp`` jittered samples per pixel.
+
+    With ``first_shot_samples > 0`` each hit also gets its first-shot direct light from that
+    many light samples (eq. 5.4, 5.6); else the direct fields are zero.
+    """
     cam = kernel_scene.camera
     n = cam.width * cam.height * eye_spp
     arrays = EyeSamples(
@@ -96,14 +104,23 @@ def eye_samples(kernel_scene: KernelScene, bundle: BundleData, eye_spp: int, see
         np.empty(n, dtype=np.int32),
         np.empty(n, dtype=np.int32),
         np.empty((n, 3), dtype=np.int32),
-        np.empty((n, 3)),
-        np.empty((n, 3)),
-        np.empty((n, 3)),
-        np.empty((n, 3)),
-        np.empty((n, 3)),
+        *(np.zeros((n, 3)) for _ in range(9)),
     )
-    find_eye_samples(kernel_scene, bundle, eye_spp, np.uint64(seed), *arrays)
+    find_eye_samples(kernel_scene, bundle, eye_spp, np.uint64(seed), *arrays[:10])
+    if first_shot_samples > 0:
+        eye_first_shot(kernel_scene, arrays, first_shot_samples, np.uint64(seed), arrays.direct, arrays.direct_rw,
+                       arrays.direct_rb)
     return arrays
+
+
+def patch_light_samples(kernel_scene: KernelScene, bundle: BundleData, n_samples: int, seed: int) -> PatchLightSamples:
+    """The first shot's fixed light samples of every patch (none for ``n_samples = 0``)."""
+    samples = new_patch_samples(len(bundle.patch_area), n_samples)
+    if n_samples > 0:
+        ks = kernel_scene
+        patch_first_shot(ks.mesh, ks.materials, ks.emitters, ks.bvh, ks.lights, ks.camera, ks.max_depth, ks.rr_depth,
+                         bundle, np.uint64(seed), *samples)
+    return samples
 
 
 class BatchMeans:
@@ -165,13 +182,21 @@ class RayBundleIteration:
         which lack the longer paths, do not bias it.
     incoming_terms
         Carry the incoming terms ``I_1, I_2`` of THEORY.md section 5 with the radiance.
+    first_shot
+        Compute the direct light once by light sampling (docs/raybundle.md, *First shot*)
+        and iterate only the light reflected after it; ``False`` gives the plain iteration,
+        whose source is the emission.
+    first_shot_eye, first_shot_patch
+        Light samples of the first shot per eye sample and per patch.
     seed
         Seeds the directions, grid shifts and eye jitter.
     """
 
     def __init__(self, kernel_scene: KernelScene, patches: int | Patches = DEFAULT_PATCHES,
                  max_edge: float | None = None, lines: int = DEFAULT_LINES, eye_spp: int = DEFAULT_EYE_SPP,
-                 burn_in: int = DEFAULT_BURN_IN, incoming_terms: bool = False, seed: int = 0):
+                 burn_in: int = DEFAULT_BURN_IN, incoming_terms: bool = False, first_shot: bool = True,
+                 first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, first_shot_patch: int = DEFAULT_FIRST_SHOT_PATCH,
+                 seed: int = 0):
         start = time.perf_counter()
         self.kernel_scene = kernel_scene
         self.lines = _positive_int("lines", lines)
@@ -190,8 +215,14 @@ class RayBundleIteration:
             self.patches = subdivide(kernel_scene.mesh, max_edge=max_edge)
         else:
             self.patches = subdivide(kernel_scene.mesh, target_patches=_positive_int("patches", patches))
+        if first_shot not in (True, False):  # 1 / 0 accepted, as the command line's --option gives them
+            raise ValueError(f"first_shot: expected True or False, got {first_shot!r}")
+        self.first_shot = bool(first_shot)
+        first_shot_eye = _positive_int("first_shot_eye", first_shot_eye) if self.first_shot else 0
+        first_shot_patch = _positive_int("first_shot_patch", first_shot_patch) if self.first_shot else 0
         self.bundle = bundle_data(kernel_scene, self.patches)
-        self.eye = eye_samples(kernel_scene, self.bundle, self.eye_spp, self.seed)
+        self.eye = eye_samples(kernel_scene, self.bundle, self.eye_spp, self.seed, first_shot_eye)
+        self.source = patch_light_samples(kernel_scene, self.bundle, first_shot_patch, self.seed)
         self.n_channels = ALL_CHANNELS if incoming_terms else RADIANCE_CHANNELS
         n_patches, n_vertices = self.patches.n_patches, self.patches.n_vertices
         self.state = np.zeros((n_patches, 2, self.n_channels))
@@ -208,7 +239,7 @@ class RayBundleIteration:
         self.lines_cast = 0
         self.escaped_power = 0.0  # RGB power that left through the lines' ends, summed
         self.direction, self.shift_x, self.shift_y = iteration_direction(self.seed, 0)
-        bundle_reflect(kernel_scene, self.bundle, self.flux, self.direction, self.direction, self.state)
+        bundle_reflect(kernel_scene, self.bundle, self.source, self.flux, self.direction, self.direction, self.state)
         self.setup_seconds = time.perf_counter() - start
 
     @property
@@ -233,7 +264,7 @@ class RayBundleIteration:
         """Step 4: draw the next direction and reflect the received flux towards it."""
         self.steps += 1
         d_next, self.shift_x, self.shift_y = iteration_direction(self.seed, self.steps)
-        bundle_reflect(self.kernel_scene, self.bundle, self.flux, self.direction, d_next, self.state)
+        bundle_reflect(self.kernel_scene, self.bundle, self.source, self.flux, self.direction, d_next, self.state)
         self.direction = d_next
 
     def step(self) -> np.ndarray:

@@ -38,9 +38,10 @@ from .bsdf import bsdf_eval
 from .bvh import all_hits, closest_hit, new_stack
 from .camera import generate_ray
 from .data import KernelScene
+from .firstshot import first_shot_reflected
 from .frame import frame_from_normal, to_local
 from .geometry import surface_point
-from .jit import jit, parallel_jit
+from .jit import jit, jit_noalloc, parallel_jit
 from .lattice import locate
 from .lights import emitted
 from .rng import sample_key, uniform
@@ -81,6 +82,10 @@ class EyeSamples(NamedTuple):
     normal_s: np.ndarray  # [S, 3] shading normal at the hit (front side)
     to_eye: np.ndarray  # [S, 3] unit direction from the hit to the camera
     emission: np.ndarray  # [S, 3] radiance emitted towards the camera
+    position: np.ndarray  # [S, 3] the hit point
+    direct: np.ndarray  # [S, 3] first-shot direct radiance reflected towards the camera (eq. 5.4), or 0
+    direct_rw: np.ndarray  # [S, 3] its part of the incoming term I_1 (eq. 5.6), or 0
+    direct_rb: np.ndarray  # [S, 3] its part of the incoming term I_2 (eq. 5.6), or 0
 
 
 @jit
@@ -97,13 +102,13 @@ def patch_normals(mesh, patch_triangle, patch_center, tri_normal, patch_normal):
             patch_normal[p, c] = n_s[c]
 
 
-@jit
+@jit_noalloc
 def side_towards(n_g, d):
     """The side (0 front, 1 back) of a surface with normal ``n_g`` that faces direction ``d``."""
     return 0 if vec.dot(n_g, d) > 0.0 else 1
 
 
-@jit
+@jit_noalloc
 def transfer_line(n_hits, hit_patch, hit_side, state, flux, weight):
     """Exchange ``weight * state`` between consecutive hits of one line, both ways.
 
@@ -228,7 +233,7 @@ def vertex_density(bundle, flux, density):
                 density[v, side, c] = total
 
 
-@jit
+@jit_noalloc
 def _facing(n_g, side, d):
     """Whichever of ``+d`` / ``-d`` (an array or tuple) lies in the hemisphere of side ``side``."""
     s = n_g[0] * d[0] + n_g[1] * d[1] + n_g[2] * d[2]
@@ -239,7 +244,7 @@ def _facing(n_g, side, d):
     return (-d[0], -d[1], -d[2])
 
 
-@jit
+@jit_noalloc
 def _reflection(materials, m, n_g, n_s, to_viewer, from_light):
     """``(f, cos_s, cos_g)`` for light arriving from ``from_light`` and leaving to ``to_viewer``."""
     frame = frame_from_normal(n_s)
@@ -250,28 +255,31 @@ def _reflection(materials, m, n_g, n_s, to_viewer, from_light):
 
 
 @jit
-def bundle_reflect(scene, bundle, flux, d_in, d_out, state):
-    """The next state: emission plus the received flux reflected towards ``+-d_out``.
+def bundle_reflect(scene, bundle, source, flux, d_in, d_out, state):
+    """The next state: the source term plus the received flux reflected towards ``+-d_out``.
 
     ``flux`` arrived along ``+-d_in``; ``L_in = flux / (area cos_g)`` (docs/raybundle.md
     eq. 5.1) and the reflected radiance ``2pi f cos_s L_in`` (eq. 5.2); the incoming terms
-    follow eq. 5.3. The back of a one-sided material gets zero.
+    follow eq. 5.3. The source is the emission when ``source`` (the patches'
+    :class:`renderer.kernels.firstshot.PatchLightSamples`) holds no samples, else the
+    first-shot radiance reflected towards ``+-d_out`` (eq. 5.5). The back of a one-sided
+    material gets zero.
     """
     _reflect_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
-        scene.max_depth, scene.rr_depth, bundle, flux, d_in, d_out, state)
+        scene.max_depth, scene.rr_depth, bundle, source, flux, d_in, d_out, state)
 
 
 @parallel_jit
-def _reflect_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, flux, d_in, d_out,
-                      state):
+def _reflect_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, source, flux, d_in,
+                      d_out, state):
     # numba's parallel loops take flat tuples only: the scene is rebuilt inside the loop
     for p in prange(state.shape[0]):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        _reflect_patch(scene, bundle, flux, d_in, d_out, state, p)
+        _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, p)
 
 
-@jit
-def _reflect_patch(scene, bundle, flux, d_in, d_out, state, p):
+@jit_noalloc
+def _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, p):
     """Both sides of patch ``p`` in :func:`bundle_reflect`."""
     mesh, materials = scene.mesh, scene.materials
     n_channels = state.shape[2]
@@ -281,13 +289,20 @@ def _reflect_patch(scene, bundle, flux, d_in, d_out, state, p):
     n_s = vec.row(bundle.patch_normal, p)
     for side in range(2):
         if side == 1 and materials.twosided[m] == 0:
-            state[p, 1, :] = 0.0
+            for c in range(n_channels):
+                state[p, 1, c] = 0.0
             continue
         from_light = _facing(n_g, side, d_in)
         to_viewer = _facing(n_g, side, d_out)
         le = (0.0, 0.0, 0.0)
-        if side == 0:
+        le_rw = (0.0, 0.0, 0.0)
+        le_rb = (0.0, 0.0, 0.0)
+        if source.pdf_w.shape[1] > 0:
+            le, le_rw, le_rb = first_shot_reflected(materials, m, n_g, n_s, side, to_viewer, source, p)
+        elif side == 0:
             le = emitted(scene.emitters.radiance, mesh.emitter[tri], n_s, to_viewer)
+            le_rw = vec.mul(le, le)
+            le_rb = vec.scale(le_rw, TWO_PI)
         f, cos_s, cos_g = _reflection(materials, m, n_g, n_s, to_viewer, from_light)
         g = 0.0
         if cos_g > 0.0:
@@ -295,12 +310,11 @@ def _reflect_patch(scene, bundle, flux, d_in, d_out, state, p):
         for c in range(RADIANCE_CHANNELS):
             state[p, side, c] = le[c] + TWO_PI * f[c] * g * flux[p, side, c]
             if n_channels == ALL_CHANNELS:
-                le2 = le[c] * le[c]
-                state[p, side, 3 + c] = le2 + f[c] * g * flux[p, side, 3 + c]
-                state[p, side, 6 + c] = TWO_PI * (le2 + f[c] * f[c] * cos_s * g * flux[p, side, 6 + c])
+                state[p, side, 3 + c] = le_rw[c] + f[c] * g * flux[p, side, 3 + c]
+                state[p, side, 6 + c] = le_rb[c] + TWO_PI * f[c] * f[c] * cos_s * g * flux[p, side, 6 + c]
 
 
-@jit
+@jit_noalloc
 def gather_sample(scene, eye, s, density, d_in):
     """One eye sample of the iteration: ``(radiance, w_eye, I_1, I_2)``.
 
@@ -312,6 +326,7 @@ def gather_sample(scene, eye, s, density, d_in):
     p = eye.patch[s]
     if p < 0:
         return vec.row(eye.emission, s), zero, zero, zero
+    source = vec.add(vec.row(eye.emission, s), vec.row(eye.direct, s))
     side = eye.side[s]
     tri = eye.triangle[s]
     n_g = vec.row(eye.normal_g, s)
@@ -319,18 +334,18 @@ def gather_sample(scene, eye, s, density, d_in):
     f, cos_s, cos_g = _reflection(scene.materials, scene.mesh.material[tri], n_g,
                                   vec.row(eye.normal_s, s), vec.row(eye.to_eye, s), from_light)
     if cos_g <= 0.0:
-        return vec.row(eye.emission, s), zero, zero, zero
+        return source, zero, vec.row(eye.direct_rw, s), vec.row(eye.direct_rb, s)
     g = cos_s / cos_g
     incoming = _interpolate(eye, s, density, side, 0)
-    radiance = vec.add(vec.row(eye.emission, s), vec.scale(vec.mul(f, incoming), TWO_PI * g))
+    radiance = vec.add(source, vec.scale(vec.mul(f, incoming), TWO_PI * g))
     if density.shape[2] < ALL_CHANNELS:
         return radiance, vec.scale(f, cos_s), zero, zero
-    i1 = vec.scale(_interpolate(eye, s, density, side, 3), 1.0 / cos_g)
-    i2 = vec.scale(_interpolate(eye, s, density, side, 6), 1.0 / cos_g)
+    i1 = vec.add(vec.row(eye.direct_rw, s), vec.scale(_interpolate(eye, s, density, side, 3), 1.0 / cos_g))
+    i2 = vec.add(vec.row(eye.direct_rb, s), vec.scale(_interpolate(eye, s, density, side, 6), 1.0 / cos_g))
     return radiance, vec.scale(f, cos_s), i1, i2
 
 
-@jit
+@jit_noalloc
 def _interpolate(eye, s, density, side, first):
     """Gouraud value of channels ``first .. first + 2`` at eye sample ``s``."""
     v0, v1, v2 = eye.vertex[s, 0], eye.vertex[s, 1], eye.vertex[s, 2]
@@ -357,7 +372,7 @@ def _gather_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, 
         _gather_pixel(scene, eye, eye_spp, density, d_in, image, pixel)
 
 
-@jit
+@jit_noalloc
 def _gather_pixel(scene, eye, eye_spp, density, d_in, image, pixel):
     total = (0.0, 0.0, 0.0)
     for s in range(pixel * eye_spp, (pixel + 1) * eye_spp):
@@ -381,7 +396,7 @@ def _gather_terms_parallel(mesh, materials, emitters, bvh, lights, camera, max_d
         _store_terms(gather_sample(scene, eye, s, density, d_in), s, radiance, w_eye, incoming_rw, incoming_rb)
 
 
-@jit
+@jit_noalloc
 def _store_terms(terms, s, radiance, w_eye, incoming_rw, incoming_rb):
     r, w, i1, i2 = terms
     for c in range(3):
@@ -393,7 +408,7 @@ def _store_terms(terms, s, radiance, w_eye, incoming_rw, incoming_rb):
 
 @jit
 def find_eye_samples(scene, bundle, eye_spp, seed, patch, triangle, side, vertex, vertex_weight,
-                     normal_g, normal_s, to_eye, emission):
+                     normal_g, normal_s, to_eye, emission, position):
     """Trace the fixed primary rays: ``eye_spp`` jittered samples per pixel, row-major.
 
     The jitter of sample k of pixel i is ``uniform(sample_key(seed, i, k), 0 / 1)``. A
@@ -401,23 +416,23 @@ def find_eye_samples(scene, bundle, eye_spp, seed, patch, triangle, side, vertex
     """
     _eye_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
         scene.max_depth, scene.rr_depth, bundle, eye_spp, seed, patch, triangle, side, vertex, vertex_weight, normal_g, normal_s,
-                  to_eye, emission)
+                  to_eye, emission, position)
 
 
 @parallel_jit
 def _eye_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, eye_spp, seed, patch,
-                  triangle, side, vertex, vertex_weight, normal_g, normal_s, to_eye, emission):
+                  triangle, side, vertex, vertex_weight, normal_g, normal_s, to_eye, emission, position):
     for pixel in prange(camera.width * camera.height):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
         stack = new_stack()
         for k in range(eye_spp):
             _eye_sample(scene, bundle, pixel, k, pixel * eye_spp + k, seed, stack, patch, triangle, side, vertex,
-                        vertex_weight, normal_g, normal_s, to_eye, emission)
+                        vertex_weight, normal_g, normal_s, to_eye, emission, position)
 
 
 @jit
 def _eye_sample(scene, bundle, pixel, k, s, seed, stack, patch, triangle, side, vertex, vertex_weight,
-                normal_g, normal_s, to_eye, emission):
+                normal_g, normal_s, to_eye, emission, position):
     """Row ``s`` of the eye samples: sample ``k`` of ``pixel``."""
     cam, mesh = scene.camera, scene.mesh
     key = sample_key(seed, pixel, k)
@@ -432,9 +447,10 @@ def _eye_sample(scene, bundle, pixel, k, s, seed, stack, patch, triangle, side, 
     normal_s[s, :] = 0.0
     to_eye[s, :] = 0.0
     emission[s, :] = 0.0
+    position[s, :] = 0.0
     if tri < 0:
         return
-    _, n_g, n_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
+    x, n_g, n_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
     w = vec.neg(d)
     sd = side_towards(n_g, w)
     if sd == 1 and scene.materials.twosided[mesh.material[tri]] == 0:
@@ -457,3 +473,4 @@ def _eye_sample(scene, bundle, pixel, k, s, seed, stack, patch, triangle, side, 
         normal_s[s, c] = n_s[c]
         to_eye[s, c] = w[c]
         emission[s, c] = le[c]
+        position[s, c] = x[c]

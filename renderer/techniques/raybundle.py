@@ -9,7 +9,9 @@ instead (``docs/raybundle.md``).
 
 Options: ``patches`` (target count, default 25,000), ``max_edge`` (instead of a count),
 ``lines`` (lines per axis, default 512), ``eye_spp`` (fixed primary hits per pixel,
-default 4), ``burn_in`` (iterations before averaging, default 16).
+default 4), ``burn_in`` (iterations before averaging, default 16), ``first_shot`` (direct
+light by light sampling, once; default 1, 0 for the plain iteration), ``first_shot_eye`` and
+``first_shot_patch`` (its light samples per eye sample and per patch, default 16 each).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from renderer.raybundle import RayBundleIteration
 from renderer.render import register_technique
 from renderer.scene.model import Scene
 
-_OPTIONS = ("patches", "max_edge", "lines", "eye_spp", "burn_in")
+_OPTIONS = ("patches", "max_edge", "lines", "eye_spp", "burn_in", "first_shot", "first_shot_eye", "first_shot_patch")
 
 
 @register_technique("raybundle")

@@ -78,7 +78,7 @@ def test_every_line_conserves_power_in_a_closed_scene():
 
 def test_reflection_of_a_uniform_field_scales_with_the_projected_area():
     kernel_scene, _ = prepare_scene(enclosure())
-    engine = RayBundleIteration(kernel_scene, patches=1200, lines=128, eye_spp=1, burn_in=0)
+    engine = RayBundleIteration(kernel_scene, patches=1200, lines=128, eye_spp=1, burn_in=0, first_shot=False)
     expected = LE / (1.0 - ALBEDO)
     engine.state[:, 0] = expected
     d, sx, sy = iteration_direction(11, 0)
@@ -86,7 +86,7 @@ def test_reflection_of_a_uniform_field_scales_with_the_projected_area():
     bundle_transfer(kernel_scene.bvh, engine.bundle, d, engine.lines, sx, sy, engine.state, flux_chunks)
     flux = flux_chunks.sum(axis=0)
     next_state = np.zeros_like(engine.state)
-    bundle_reflect(kernel_scene, engine.bundle, flux, d, iteration_direction(11, 1)[0], next_state)
+    bundle_reflect(kernel_scene, engine.bundle, engine.source, flux, d, iteration_direction(11, 1)[0], next_state)
     # diffuse: L_out = Le + 2 albedo flux / area. Summed over the patches, the lines' two ends
     # see twice the box's projected area 4 |d|_1 out of its area 24, so the area-weighted
     # mean is Le + albedo L (2/3) |d|_1 (= Le + albedo L = L on average over directions);
@@ -106,11 +106,11 @@ def one_thread():
     numba.set_num_threads(before)
 
 
-def test_enclosure_converges_to_the_known_answer(one_thread):
+def test_enclosure_converges_to_the_known_answer_without_first_shot(one_thread):
     scene = enclosure()
     scene = scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0)))
     kernel_scene, _ = prepare_scene(scene)
-    engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=48, seed=1)
+    engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=48, first_shot=False, seed=1)
     batch, n_batches = 200, 80
     means = []
     for _ in range(n_batches):
@@ -127,6 +127,75 @@ def test_enclosure_converges_to_the_known_answer(one_thread):
     assert np.all(stderr < 0.001 * expected)
     np.testing.assert_allclose(engine.image.mean(axis=(0, 1)), expected, rtol=0.005)
     assert np.isfinite(engine.image).all()
+
+
+def _small_enclosure():
+    scene = enclosure()
+    return prepare_scene(scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0))))[0]
+
+
+def test_enclosure_with_first_shot_converges_to_the_known_answer(one_thread):
+    # The first shot is fixed for a whole run, so batches of one run share its error: the
+    # replicates are independent runs (own seed, own first shot), whose means are iid.
+    kernel_scene = _small_enclosure()
+    means = []
+    for seed in range(20):
+        engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=32, first_shot_eye=64,
+                                    first_shot_patch=64, seed=seed)
+        engine.iterate(300)
+        means.append(engine.image.mean(axis=(0, 1)))
+    means = np.array(means)
+    expected = LE / (1.0 - ALBEDO)
+    stderr = means.std(axis=0, ddof=1) / math.sqrt(len(means))
+    # The standard error must be below 0.1% for the 0.5% tolerance to be over 5 standard
+    # errors: a correct first shot then fails with probability below 1e-6 (measured: 0.03% to
+    # 0.08%). The burn-in leaves a bias of ALBEDO^32 / (1 - ALBEDO) < 1e-12.
+    assert np.all(stderr < 0.001 * expected)
+    np.testing.assert_allclose(means.mean(axis=0), expected, rtol=0.005)
+
+
+def _wall_means(engine, state):
+    """Area-weighted mean of ``state[:, 0]`` over each of the room's six walls (two triangles each)."""
+    area = engine.patches.patch_area
+    walls = engine.patches.patch_triangle[:] // 2
+    return np.array([(state[walls == w, 0] * area[walls == w, None]).sum(axis=0) / area[walls == w].sum()
+                     for w in range(6)])
+
+
+def test_first_shot_source_has_the_expectation_of_the_plain_first_bounce(one_thread):
+    # A room lit by a small emitting box: what the first shot makes the iteration's source
+    # (the direct light reflected by each patch) must have the expectation of the plain
+    # iteration's first bounce, Le transferred along a random direction and reflected.
+    # Beyond the source both run the same transport, so their images share their expectation
+    # on the patches; at the eye the first shot replaces the Gouraud-interpolated direct light
+    # by the exact one at each hit (sharper shadows: docs/raybundle.md).
+    scene = scene_of_quads([box_quads(1.0, inward=True), box_quads(0.15, inward=False)], [False, True])
+    kernel_scene, _ = prepare_scene(scene)
+    plain = RayBundleIteration(kernel_scene, patches=300, lines=48, eye_spp=1, burn_in=0, first_shot=False)
+    emission = plain.state.copy()
+    bounces = []
+    for iteration in range(1000):
+        d, sx, sy = iteration_direction(21, iteration)
+        flux_chunks = np.zeros((N_CHUNKS,) + emission.shape)
+        bundle_transfer(kernel_scene.bvh, plain.bundle, d, plain.lines, sx, sy, emission, flux_chunks)
+        reflected = np.zeros_like(emission)
+        bundle_reflect(kernel_scene, plain.bundle, plain.source, flux_chunks.sum(axis=0), d, d, reflected)
+        bounces.append(_wall_means(plain, reflected - emission))
+    sources = []
+    for seed in range(120):
+        first = RayBundleIteration(kernel_scene, patches=plain.patches, lines=2, eye_spp=1, burn_in=0,
+                                   first_shot_patch=4, seed=seed)
+        sources.append(_wall_means(first, first.state))
+    bounces, sources = np.array(bounces), np.array(sources)
+    difference = bounces.mean(axis=0) - sources.mean(axis=0)
+    stderr = np.sqrt(bounces.var(axis=0, ddof=1) / len(bounces) + sources.var(axis=0, ddof=1) / len(sources))
+    # 18 z-scores (6 walls x RGB) of iid means; |z| < 5.5 for all of them fails a correct
+    # first shot with probability below 18 * 3.8e-8 < 1e-6 (Sidak, normal approximation)
+    assert np.all(stderr > 0.0)
+    assert np.all(np.abs(difference / stderr) < 5.5), difference / stderr
+    # the check can fail: the walls' direct light is over 20 standard errors above zero (measured:
+    # about 26), so an error of a fifth in it shows
+    assert np.all(sources.mean(axis=0) > 20.0 * stderr)
 
 
 def test_image_does_not_depend_on_the_thread_count():

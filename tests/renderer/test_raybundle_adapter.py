@@ -64,7 +64,7 @@ def test_incoming_terms_leave_the_radiance_unchanged():
     assert np.all((adapter.weight_image >= 0.0) & (adapter.weight_image <= 1.0))
 
 
-def test_incoming_terms_in_the_enclosure_match_their_expectation():
+def test_incoming_terms_in_the_enclosure_match_their_expectation_without_first_shot():
     # A uniform diffuse enclosure: per bounce E[w I_1] = (albedo / 2pi) I_1 and
     # E[2pi w^2 I_2] = (2 albedo^2 / 3pi) I_2 over the uniform hemisphere, so the terms that
     # arrive at the eye are I_1 = Le^2 / (1 - albedo / 2pi), I_2 = 2pi Le^2 / (1 - 2 albedo^2 / 3pi).
@@ -75,7 +75,7 @@ def test_incoming_terms_in_the_enclosure_match_their_expectation():
     numba.set_num_threads(1)
     try:
         engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=48, incoming_terms=True,
-                                    seed=3)
+                                    first_shot=False, seed=3)
         engine.run_burn_in()
         batch, n_batches = 100, 120
         means = []
@@ -92,6 +92,38 @@ def test_incoming_terms_in_the_enclosure_match_their_expectation():
                          2.0 * math.pi * LE**2 / (1.0 - 2.0 * ALBEDO**2 / (3.0 * math.pi))])
     stderr = means.std(axis=0, ddof=1) / math.sqrt(n_batches)
     # 1.5% is over 5 standard errors (checked): a correct kernel fails with probability < 1e-6
+    assert np.all(stderr < 0.003 * expected)
+    np.testing.assert_allclose(means.mean(axis=0), expected, rtol=0.015)
+
+
+def test_first_shot_incoming_terms_in_the_enclosure_match_the_same_expectation():
+    # With the first shot, the direct parts of I_1, I_2 come from light samples (eq. 5.6) and
+    # the iteration carries the rest; their sum must keep the expectation of the plain terms.
+    # The first shot is fixed per run, so the replicates are independent runs.
+    scene = enclosure()
+    scene = scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0)))
+    kernel_scene, _ = prepare_scene(scene)
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        means = []
+        for seed in range(24):
+            engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=32, incoming_terms=True,
+                                        first_shot_eye=64, first_shot_patch=64, seed=seed)
+            engine.run_burn_in()
+            total = np.zeros((2, 3))
+            for _ in range(100):
+                _, _, i1, i2 = engine.step_terms()
+                total += [i1.mean(axis=0), i2.mean(axis=0)]
+            means.append(total / 100)
+    finally:
+        numba.set_num_threads(before)
+    means = np.array(means)
+    expected = np.stack([LE**2 / (1.0 - ALBEDO / (2.0 * math.pi)),
+                         2.0 * math.pi * LE**2 / (1.0 - 2.0 * ALBEDO**2 / (3.0 * math.pi))])
+    stderr = means.std(axis=0, ddof=1) / math.sqrt(len(means))
+    # iid run means: 1.5% is over 5 standard errors when they are below 0.3% (asserted), so a
+    # correct first shot fails with probability below 1e-6
     assert np.all(stderr < 0.003 * expected)
     np.testing.assert_allclose(means.mean(axis=0), expected, rtol=0.015)
 

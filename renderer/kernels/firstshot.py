@@ -1,0 +1,304 @@
+"""The first shot of the ray-bundle iteration: direct light by light sampling, computed once.
+
+A uniform global direction finds a small lamp rarely, so the iteration's direct light
+arrives as rare spikes. The first shot (docs/raybundle.md, *First shot*) computes it once
+with shadow rays to the area lights instead and lets the iteration transport only what is
+reflected after the first bounce:
+
+* :func:`eye_first_shot` -- at every fixed primary hit, ``M`` light samples give the
+  reflected direct radiance towards the eye (sharp shadows) and the direct parts of the
+  incoming terms (eq. 5.6);
+* :func:`patch_first_shot` -- at every patch, ``K`` fixed light samples from points spread
+  over the patch: their directions, ``Le / pdf_w`` (zero when shadowed) and ``pdf_w``;
+* :func:`first_shot_reflected` -- the radiance (and incoming terms) those samples reflect
+  towards a direction, with the patch's BSDF: the source term of the iteration (eq. 5.5).
+
+The ``k``-th of ``n`` samples of one point uses the ``k``-th point of a randomly shifted
+additive recurrence in three dimensions (light choice and the point on the light):
+each point alone is uniform, so every sample is unbiased, and together they are spread
+more evenly than independent ones.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import prange
+
+from . import vec
+from .bsdf import bsdf_eval, cosine_hemisphere
+from .bvh import any_hit, closest_hit, new_stack
+from .data import KernelScene
+from .frame import frame_from_normal, to_local, to_world
+from .geometry import offset_origin, sample_triangle_barycentrics, surface_point
+from .jit import jit, jit_noalloc, parallel_jit
+from .lattice import lattice_patch
+from .lights import emitted, light_pdf_a, sample_light_point
+from .rng import sample_key, uniform
+
+TWO_PI = 2.0 * math.pi
+_SHADOW_EPS = 1e-6  # shadow rays stop this relative distance short of the light point
+# Additive recurrence of the plastic-number family in 3D: frac(shift + k * alpha)
+_PHI3 = 1.2207440845522950
+_ALPHA = (1.0 / _PHI3, 1.0 / _PHI3**2, 1.0 / _PHI3**3)
+_EYE_STREAM = 2**41  # the "pixel" offset of the first shot's random numbers at the eye
+_PATCH_STREAM = 2**42  # ... and at the patches
+
+
+@jit_noalloc
+def _spread(k, s0, s1, s2):
+    """Point ``k`` of the shifted recurrence: three uniforms."""
+    a = s0 + k * _ALPHA[0]
+    b = s1 + k * _ALPHA[1]
+    c = s2 + k * _ALPHA[2]
+    return a - math.floor(a), b - math.floor(b), c - math.floor(c)
+
+
+@jit_noalloc
+def _cosine_pdf_w(n_g, two_sided, w):
+    """Density of :func:`_direct_sample`'s cosine technique: about ``n_g`` (both sides if two-sided)."""
+    c = vec.dot(n_g, w)
+    if two_sided:
+        return abs(c) / TWO_PI
+    return c / math.pi if c > 0.0 else 0.0
+
+
+@jit_noalloc
+def _light_pdf_w(scene, tri, x, p, n_g_light):
+    """Solid-angle density with which light sampling from ``x`` picks point ``p`` of triangle ``tri``."""
+    pdf_a = light_pdf_a(scene, tri)
+    to_light = vec.sub(p, x)
+    dist2 = vec.dot(to_light, to_light)
+    cos_light = abs(vec.dot(n_g_light, to_light)) / math.sqrt(dist2) if dist2 > 0.0 else 0.0
+    return pdf_a * dist2 / cos_light if cos_light > 0.0 else 0.0
+
+
+@jit_noalloc
+def _direct_sample(scene, x, n_g, two_sided, technique, u0, u1, u2, stack):
+    """One sample of the direct light at ``x``: ``(w, Le, pdf_w)`` from the mixture of two techniques.
+
+    ``technique`` 0 picks a point on the lights (by power, then area), 1 a cosine-weighted
+    direction about ``n_g`` (a uniform ``u0`` chooses the side of a two-sided surface).
+    ``pdf_w = (p_light + p_cos) / 2`` is the density of the half-and-half mixture, so
+    ``mean Le g / pdf_w`` over equally many samples of each technique is the balance
+    heuristic's estimate of ``int Le g dw``: unlike light sampling alone, it keeps a finite
+    variance near the creases of a room, where ``1 / p_light`` has no bound. ``Le`` is zero
+    when the sample is shadowed or finds no light; ``pdf_w = 0`` when it carries nothing.
+    """
+    black = (0.0, 0.0, 0.0)
+    mesh = scene.mesh
+    if technique == 0:
+        tri, lp, ln_g, ln_s, pdf_a = sample_light_point(scene, u0, u1, u2)
+        if tri < 0 or pdf_a <= 0.0:
+            return black, black, 0.0
+        to_light = vec.sub(lp, x)
+        dist2 = vec.dot(to_light, to_light)
+        if dist2 <= 0.0:
+            return black, black, 0.0
+        w = vec.scale(to_light, 1.0 / math.sqrt(dist2))
+        le = emitted(scene.emitters.radiance, mesh.emitter[tri], ln_s, vec.neg(w))
+        p_light = _light_pdf_w(scene, tri, x, lp, ln_g)
+        if vec.is_black(le) or p_light <= 0.0 or vec.dot(n_g, w) == 0.0:
+            return black, black, 0.0
+        origin = offset_origin(x, n_g, w)
+        segment = vec.sub(offset_origin(lp, ln_g, vec.neg(w)), origin)
+        length = vec.length(segment)
+        if length <= 0.0:
+            return black, black, 0.0
+        pdf = 0.5 * (p_light + _cosine_pdf_w(n_g, two_sided, w))
+        if any_hit(scene.bvh, origin, vec.scale(segment, 1.0 / length), 0.0, length * (1.0 - _SHADOW_EPS), stack):
+            return w, black, pdf
+        return w, le, pdf
+    local = cosine_hemisphere(u1, u2)
+    normal = n_g
+    if two_sided and u0 < 0.5:
+        normal = vec.neg(n_g)
+    w = to_world(frame_from_normal(normal), local)
+    p_cos = _cosine_pdf_w(n_g, two_sided, w)
+    if p_cos <= 0.0:
+        return black, black, 0.0
+    tri, t, b1, b2 = closest_hit(scene.bvh, offset_origin(x, n_g, w), w, 0.0, np.inf, stack)
+    if tri < 0 or mesh.emitter[tri] < 0:
+        return w, black, 0.5 * p_cos
+    lp, ln_g, ln_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
+    le = emitted(scene.emitters.radiance, mesh.emitter[tri], ln_s, vec.neg(w))
+    return w, le, 0.5 * (p_cos + _light_pdf_w(scene, tri, x, lp, ln_g))
+
+
+@jit_noalloc
+def _on_side(n_g, side, w):
+    """Whether ``w`` points into the hemisphere of side ``side`` (0 front, 1 back) of ``n_g``."""
+    s = vec.dot(n_g, w)
+    return s > 0.0 if side == 0 else s < 0.0
+
+
+@jit
+def eye_first_shot(scene, eye, n_samples, seed, radiance, incoming_rw, incoming_rb):
+    """Direct light at the fixed primary hits, ``n_samples`` light samples each.
+
+    Per eye sample ``s``: ``radiance[s] = mean f(w_eye, w) cos_s Le / pdf_w`` (eq. 5.4),
+    ``incoming_rw[s] = mean Le^2 / pdf_w / 2pi`` and ``incoming_rb[s] = mean Le^2 / pdf_w``
+    over the samples arriving on the side the eye sees: the direct parts of ``I_1, I_2``
+    (eq. 5.6). Emission seen directly is not included (it stays in ``eye.emission``).
+    """
+    _eye_first_shot_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
+                             scene.max_depth, scene.rr_depth, eye, n_samples, seed, radiance, incoming_rw, incoming_rb)
+
+
+@parallel_jit
+def _eye_first_shot_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, eye, n_samples,
+                             seed, radiance, incoming_rw, incoming_rb):
+    for s in prange(radiance.shape[0]):
+        scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
+        stack = new_stack()
+        _eye_sample_first_shot(scene, eye, n_samples, seed, s, stack, radiance, incoming_rw, incoming_rb)
+
+
+@jit
+def _eye_sample_first_shot(scene, eye, n_samples, seed, s, stack, radiance, incoming_rw, incoming_rb):
+    """Row ``s`` of :func:`eye_first_shot`."""
+    for c in range(3):
+        radiance[s, c] = 0.0
+        incoming_rw[s, c] = 0.0
+        incoming_rb[s, c] = 0.0
+    if eye.patch[s] < 0:
+        return
+    side = eye.side[s]
+    n_g = vec.row(eye.normal_g, s)
+    x = vec.row(eye.position, s)
+    m = scene.mesh.material[eye.triangle[s]]
+    frame = frame_from_normal(vec.row(eye.normal_s, s))
+    wi = to_local(frame, vec.row(eye.to_eye, s))
+    key = sample_key(seed, _EYE_STREAM + s, 0)
+    s0, s1, s2 = uniform(key, 0), uniform(key, 1), uniform(key, 2)
+    rad = (0.0, 0.0, 0.0)
+    squared = (0.0, 0.0, 0.0)
+    side_normal = n_g if side == 0 else vec.neg(n_g)
+    for k in range(2 * n_samples):
+        u0, u1, u2 = _spread(k // 2, s0, s1, s2)
+        w, le, pdf_w = _direct_sample(scene, x, side_normal, False, k % 2, u0, u1, u2, stack)
+        if pdf_w <= 0.0 or not _on_side(n_g, side, w):
+            continue
+        wo = to_local(frame, w)
+        f = bsdf_eval(scene.materials, m, wi, wo)
+        rad = vec.add(rad, vec.scale(vec.mul(f, le), abs(wo[2]) / pdf_w))
+        squared = vec.add(squared, vec.scale(vec.mul(le, le), 1.0 / pdf_w))
+    for c in range(3):
+        radiance[s, c] = rad[c] / (2 * n_samples)
+        incoming_rw[s, c] = squared[c] / (2 * n_samples * TWO_PI)
+        incoming_rb[s, c] = squared[c] / (2 * n_samples)
+
+
+@jit_noalloc
+def _patch_cell(n, local):
+    """``(i, j, down)`` of local patch ``local`` of an ``n``-lattice (inverse of lattice_patch)."""
+    i = 0
+    while i + 1 < n and lattice_patch(n, i + 1, 0, 0) <= local:
+        i += 1
+    rest = local - lattice_patch(n, i, 0, 0)
+    return i, rest // 2, rest % 2
+
+
+@jit_noalloc
+def _point_in_patch(n, i, j, down, u1, u2):
+    """Barycentrics on the parent triangle of a point uniform on patch ``(i, j, down)``."""
+    c1, c2 = sample_triangle_barycentrics(u1, u2)
+    c0 = 1.0 - c1 - c2
+    if down == 0:  # corners (i, j), (i + 1, j), (i, j + 1)
+        return (i + c1) / n, (j + c2) / n
+    # corners (i + 1, j + 1), (i, j + 1), (i + 1, j)
+    return (i + c0 + c2) / n, (j + c0 + c1) / n
+
+
+@parallel_jit
+def patch_first_shot(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, seed,
+                     direction, le_over_pdf, pdf_w):
+    """``K = direction.shape[1]`` fixed light samples per patch, from points spread over it.
+
+    Sample ``k`` of patch ``p`` starts at a point uniform on the patch (stratified with the
+    light choice by the shifted recurrence) and stores its direction, ``Le / pdf_w`` (zero
+    when shadowed) and ``pdf_w`` (zero when it carries nothing). Scene given flat, as
+    numba's parallel loops need.
+    """
+    for p in prange(direction.shape[0]):
+        scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
+        stack = new_stack()
+        _patch_samples(scene, bundle, seed, p, stack, direction, le_over_pdf, pdf_w)
+
+
+@jit
+def _patch_samples(scene, bundle, seed, p, stack, direction, le_over_pdf, pdf_w):
+    """Row ``p`` of :func:`patch_first_shot`."""
+    mesh = scene.mesh
+    tri = bundle.patch_triangle[p]
+    n = bundle.tri_n[tri]
+    i, j, down = _patch_cell(n, p - bundle.tri_patch_offset[tri])
+    key = sample_key(seed, _PATCH_STREAM + p, 0)
+    s0, s1, s2, s3, s4 = uniform(key, 0), uniform(key, 1), uniform(key, 2), uniform(key, 3), uniform(key, 4)
+    two_sided = scene.materials.twosided[mesh.material[tri]] == 1
+    n_samples = direction.shape[1]
+    for k in range(n_samples):
+        u0, u1, u2 = _spread(k // 2, s0, s1, s2)
+        # the point on the patch: stratified in its own two dimensions (k / K and a second shift)
+        v1 = (k + s3) / n_samples
+        v2 = s4 + k * _ALPHA[0]
+        b1, b2 = _point_in_patch(n, i, j, down, v1, v2 - math.floor(v2))
+        x, n_g, _ = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
+        w, le, pdf = _direct_sample(scene, x, n_g, two_sided, k % 2, u0, u1, u2, stack)
+        for c in range(3):
+            direction[p, k, c] = w[c]
+            le_over_pdf[p, k, c] = le[c] / pdf if pdf > 0.0 else 0.0
+        pdf_w[p, k] = pdf
+
+
+@jit_noalloc
+def first_shot_reflected(materials, m, n_g, n_s, side, to_viewer, samples, p):
+    """First-shot radiance and incoming terms leaving side ``side`` of patch ``p`` towards ``to_viewer``.
+
+    Over the patch's ``K`` samples arriving on that side: ``L = mean f cos_s Le / pdf_w``
+    (eq. 5.5), ``I_1 = mean f cos_s Le^2 / pdf_w / 2pi`` and
+    ``I_2 = 2pi mean f^2 cos_s^2 Le^2 / pdf_w`` (eq. 5.6). Returns three RGB tuples.
+    """
+    direction, le_over_pdf, pdf_w = samples.direction, samples.le_over_pdf, samples.pdf_w
+    frame = frame_from_normal(n_s)
+    wi = to_local(frame, to_viewer)
+    rad = (0.0, 0.0, 0.0)
+    rw = (0.0, 0.0, 0.0)
+    rb = (0.0, 0.0, 0.0)
+    n_samples = direction.shape[1]
+    for k in range(n_samples):
+        pdf = pdf_w[p, k]
+        if pdf <= 0.0:
+            continue
+        w = (direction[p, k, 0], direction[p, k, 1], direction[p, k, 2])
+        if not _on_side(n_g, side, w):
+            continue
+        wo = to_local(frame, w)
+        f = bsdf_eval(materials, m, wi, wo)
+        if vec.is_black(f):
+            continue
+        cos_s = abs(wo[2])
+        le_p = (le_over_pdf[p, k, 0], le_over_pdf[p, k, 1], le_over_pdf[p, k, 2])
+        weighted = vec.scale(vec.mul(f, le_p), cos_s)  # f cos Le / pdf
+        rad = vec.add(rad, weighted)
+        squared = vec.scale(vec.mul(weighted, le_p), pdf)  # f cos Le^2 / pdf
+        rw = vec.add(rw, squared)
+        rb = vec.add(rb, vec.scale(vec.mul(squared, f), cos_s))  # f^2 cos^2 Le^2 / pdf
+    inv = 1.0 / n_samples
+    return vec.scale(rad, inv), vec.scale(rw, inv / TWO_PI), vec.scale(rb, TWO_PI * inv)
+
+
+class PatchLightSamples(NamedTuple):
+    """The fixed light samples of every patch; ``K = 0`` samples mean no first shot (plain iteration)."""
+
+    direction: np.ndarray  # [P, K, 3] unit direction from the sample's patch point to the light point
+    le_over_pdf: np.ndarray  # [P, K, 3] Le / pdf_w, zero when shadowed
+    pdf_w: np.ndarray  # [P, K] solid-angle density, zero when the sample carries nothing
+
+
+def new_patch_samples(n_patches: int, n_pairs: int) -> PatchLightSamples:
+    """Zeroed :class:`PatchLightSamples` of ``n_pairs`` sample pairs per patch (0: the plain iteration)."""
+    n = 2 * n_pairs
+    return PatchLightSamples(np.zeros((n_patches, n, 3)), np.zeros((n_patches, n, 3)), np.zeros((n_patches, n)))
