@@ -5,7 +5,8 @@ time budget; the panel shows, as the seed's figure does, BDPT, weighted BDPT and
 image above, ray bundles and weighted ray bundles below, plus the two weight images (BDPT's
 and the ray bundles' share per pixel, black 0, white 1) and, for a built-in scene, Mitsuba's
 reference. Radiance tiles share one exposure; every tile is labelled with its relMSE when a
-reference is known. The PNG is written atomically.
+reference is known (the weighted tiles are parts of a sum, so they get none). The PNG is
+written atomically.
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ def write_panel(output: str | os.PathLike, images: dict, reference: np.ndarray |
 
     output = Path(output)
     height, width = images["combined"].shape[:2]
-    figure, axes = plt.subplots(2, 4, figsize=(4 * 3.2, 2 * 3.2 * height / width + 0.6), squeeze=False)
+    figure, axes = plt.subplots(2, 4, figsize=(4 * 3.2, 2 * (3.2 * height / width + 0.5) + 0.4), squeeze=False)
     scale = 2.0 ** exposure
     for axis, (key, label) in zip(axes.ravel(), TILES):
         axis.set_axis_off()
@@ -88,7 +89,7 @@ def write_panel(output: str | os.PathLike, images: dict, reference: np.ndarray |
             axis.imshow(np.clip(tile, 0.0, 1.0), cmap="gray", vmin=0.0, vmax=1.0, interpolation="nearest")
         else:
             axis.imshow(linear_to_srgb(np.clip(tile * scale, 0.0, 1.0)), interpolation="nearest")
-            if reference is not None and key != "reference":
+            if reference is not None and key in ("bdpt", "raybundle", "combined"):
                 label += f"\nrelMSE {relmse(tile, reference):.3g}"
         axis.set_title(label, fontsize=9)
     figure.suptitle(title, fontsize=10)
