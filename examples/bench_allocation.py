@@ -9,9 +9,10 @@ combination of two techniques, each run ``--repeats`` times in turns:
 * ``grid best``: the best shares of a grid over the simplex, chosen on a large reference
   pilot with costs measured beforehand (an oracle: neither costs nor pilot are charged).
 
-Efficiency is ``1 / (variance x seconds)`` with the variance the mean of the runs' own
-variance estimates and the seconds their mean time; ``+-`` is the relative standard
-error of the per-run efficiencies, the resolution of the comparison, and the "model"
+Efficiency is ``1 / (variance x seconds)``, with ``variance x seconds`` averaged over
+the runs (each run's own variance estimate times its time: the product does not depend
+on how long a run lasted, so runs of different lengths average fairly); ``+-`` is the
+relative standard error of that mean, the resolution of the comparison, and the "model"
 line gives the gain of the grid best over equal counts that the reference pilot and
 the oracle costs predict, free of timing noise. Seconds are this process's CPU time
 by default (``--clock wall`` for wall-clock): on a shared machine wall-clock time
@@ -186,6 +187,7 @@ def bench_problem(name, make, names, seconds, repeats, pilot_size, reference_siz
     source = SeriesSource(series, techniques, PerTerm(Balance()), names=names, timing_seconds=0.002, clock=clock)
     warm = time.perf_counter()
     two_phase(source, Budget.samples(4 * pilot_size), pilot_size=pilot_size, seed=0)
+    source.timed_pilot([pilot_size // 2] * 2, seed=0)
     warm = time.perf_counter() - warm
     costs = measure_costs(source.run_samples, 2, min_seconds=0.1, repeats=5, clock=clock).per_sample
     reference = VarianceFunctional(pilot_table(series, techniques, [reference_size // 2] * 2, rng), source.weighting)
@@ -203,11 +205,9 @@ def bench_problem(name, make, names, seconds, repeats, pilot_size, reference_siz
             measured[config].append(run(int(rng.integers(2**31))))
     efficiency, error = {}, {}
     for config, runs in measured.items():
-        variance = float(np.mean([v for v, _ in runs]))
-        spent = float(np.mean([s for _, s in runs]))
-        efficiency[config] = 1.0 / (variance * spent)
-        per_run = np.array([1.0 / (v * s) for v, s in runs])
-        error[config] = per_run.std(ddof=1) / per_run.mean() / np.sqrt(len(runs)) if len(runs) > 1 else float("nan")
+        work = np.array([v * s for v, s in runs])  # variance x seconds of each run, 1 / efficiency
+        efficiency[config] = 1.0 / work.mean()
+        error[config] = work.std(ddof=1) / work.mean() / np.sqrt(len(runs)) if len(runs) > 1 else float("nan")
     equal_counts = costs / costs.sum() * seconds / costs
     model_gain = reference.value(equal_counts) / grid.variance  # both spend `seconds` at the oracle costs
     print(f"\n{name}: {seconds:g} s per run, {repeats} runs each; oracle costs {costs[0]:.3g} s, {costs[1]:.3g} s "

@@ -240,7 +240,7 @@ class SeriesSource:
     def _warm_up(self, technique: int) -> None:
         """One small run first, so that compilation and first-call costs stay out of the timing."""
         if technique not in self._warm:
-            self.run_samples(technique, 16)
+            self.run_samples(technique, 256)
             self._warm.add(technique)
 
 

@@ -156,7 +156,7 @@ def kkt_residual(problem: AllocationProblem, shares, active_tolerance: float = 1
 
     At an optimum, every technique above the floor has the same marginal objective
     reduction per unit of budget ``dF/dx_i = lambda`` (equal ``dV/dN_i / c_i``), and a
-    technique held at the floor has ``dF/dx_i >= lambda`` (eq. (A.8)). Returns the
+    technique held at the floor has ``dF/dx_i >= lambda`` (eq. (A.9)). Returns the
     largest violation divided by ``|lambda|``; ``inf`` where the objective is not finite.
     """
     shares = np.asarray(shares, dtype=np.float64)
@@ -253,7 +253,7 @@ def _nlopt(problem, shares, method, tolerance, max_evaluations):
     SLSQP takes the shares with the equality ``sum x = 1``. MMA and CCSA take no
     equalities and converge slowly along an active inequality, so they get the
     bound-constrained form ``x = delta + (1 - n delta) y / sum(y)``, ``0 <= y <= 1``
-    (eq. (A.9)): every ``y`` is feasible and the objective is invariant to scaling ``y``.
+    (eq. (A.8)): every ``y`` is feasible and the objective is invariant to scaling ``y``.
     """
     n = problem.technique_count
     floor = problem.minimum_share
