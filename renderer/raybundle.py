@@ -20,7 +20,13 @@ import time
 import numpy as np
 
 from renderer.kernels.data import KernelScene
-from renderer.kernels.firstshot import PatchLightSamples, eye_first_shot, new_patch_samples, patch_first_shot
+from renderer.kernels.firstshot import (
+    PatchLightSamples,
+    cache_lambertian,
+    eye_first_shot,
+    new_patch_samples,
+    patch_first_shot,
+)
 from renderer.kernels.raybundle import (
     ALL_CHANNELS,
     N_CHUNKS,
@@ -43,8 +49,8 @@ DEFAULT_PATCHES = 25_000
 DEFAULT_LINES = 512
 DEFAULT_EYE_SPP = 4
 DEFAULT_BURN_IN = 16
-DEFAULT_FIRST_SHOT_EYE = 16  # light samples per eye sample (64 per pixel at 4 eye samples)
-DEFAULT_FIRST_SHOT_PATCH = 16  # fixed light samples per patch
+DEFAULT_FIRST_SHOT_EYE = 16  # first-shot sample pairs per eye sample (64 per pixel at 4 eye samples)
+DEFAULT_FIRST_SHOT_PATCH = 16  # fixed first-shot sample pairs per patch
 _DIRECTION_STREAM = 2**40  # the "pixel" index of the per-iteration random numbers
 
 
@@ -95,7 +101,7 @@ def eye_samples(kernel_scene: KernelScene, bundle: BundleData, eye_spp: int, see
     """The fixed primary hits: ``eye_spp`` jittered samples per pixel.
 
     With ``first_shot_samples > 0`` each hit also gets its first-shot direct light from that
-    many light samples (eq. 5.4, 5.6); else the direct fields are zero.
+    many sample pairs (eq. 5.4, 5.6); else the direct fields are zero.
     """
     cam = kernel_scene.camera
     n = cam.width * cam.height * eye_spp
@@ -114,12 +120,13 @@ def eye_samples(kernel_scene: KernelScene, bundle: BundleData, eye_spp: int, see
 
 
 def patch_light_samples(kernel_scene: KernelScene, bundle: BundleData, n_samples: int, seed: int) -> PatchLightSamples:
-    """The first shot's fixed light samples of every patch (none for ``n_samples = 0``)."""
+    """The first shot's fixed samples of every patch, ``n_samples`` pairs (none for 0)."""
     samples = new_patch_samples(len(bundle.patch_area), n_samples)
     if n_samples > 0:
         ks = kernel_scene
         patch_first_shot(ks.mesh, ks.materials, ks.emitters, ks.bvh, ks.lights, ks.camera, ks.max_depth, ks.rr_depth,
-                         bundle, np.uint64(seed), *samples)
+                         bundle, np.uint64(seed), *samples[:3])
+        cache_lambertian(ks.mesh, ks.materials, bundle, samples)
     return samples
 
 
@@ -187,7 +194,8 @@ class RayBundleIteration:
         and iterate only the light reflected after it; ``False`` gives the plain iteration,
         whose source is the emission.
     first_shot_eye, first_shot_patch
-        Light samples of the first shot per eye sample and per patch.
+        Sample pairs of the first shot (a light sample and a cosine-weighted direction) per
+        eye sample and per patch.
     seed
         Seeds the directions, grid shifts and eye jitter.
     """

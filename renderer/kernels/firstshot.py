@@ -2,21 +2,24 @@
 
 A uniform global direction finds a small lamp rarely, so the iteration's direct light
 arrives as rare spikes. The first shot (docs/raybundle.md, *First shot*) computes it once
-with shadow rays to the area lights instead and lets the iteration transport only what is
-reflected after the first bounce:
+by sampling the lights instead and lets the iteration transport only what is reflected
+after the first bounce. Each *pair* of samples is one light sample (a point on the lights,
+shadow ray) and one cosine-weighted direction (a ray that may find a light), weighted as
+draws of their half-and-half mixture (:func:`_direct_sample`):
 
-* :func:`eye_first_shot` -- at every fixed primary hit, ``M`` light samples give the
-  reflected direct radiance towards the eye (sharp shadows) and the direct parts of the
-  incoming terms (eq. 5.6);
-* :func:`patch_first_shot` -- at every patch, ``K`` fixed light samples from points spread
-  over the patch: their directions, ``Le / pdf_w`` (zero when shadowed) and ``pdf_w``;
+* :func:`eye_first_shot` -- at every fixed primary hit, ``M`` pairs give the reflected
+  direct radiance towards the eye (sharp shadows) and the direct parts of the incoming
+  terms (eq. 5.4, 5.6);
+* :func:`patch_first_shot` -- at every patch, ``K`` fixed pairs from points spread over the
+  patch: their directions, ``Le / pdf_w`` (zero when shadowed) and ``pdf_w``;
 * :func:`first_shot_reflected` -- the radiance (and incoming terms) those samples reflect
   towards a direction, with the patch's BSDF: the source term of the iteration (eq. 5.5).
+  The BSDF is evaluated per sample, so glossy patches reflect their first shot towards
+  each new global direction correctly.
 
-The ``k``-th of ``n`` samples of one point uses the ``k``-th point of a randomly shifted
-additive recurrence in three dimensions (light choice and the point on the light):
-each point alone is uniform, so every sample is unbiased, and together they are spread
-more evenly than independent ones.
+Pair ``k`` of one point uses the ``k``-th point of a randomly shifted additive recurrence in
+three dimensions: each point alone is uniform, so every sample is unbiased, and together
+they are spread more evenly than independent ones.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import prange
+
+from renderer.scene.model import DIFFUSE
 
 from . import vec
 from .bsdf import bsdf_eval, cosine_hemisphere
@@ -136,7 +141,7 @@ def _on_side(n_g, side, w):
 
 @jit
 def eye_first_shot(scene, eye, n_samples, seed, radiance, incoming_rw, incoming_rb):
-    """Direct light at the fixed primary hits, ``n_samples`` light samples each.
+    """Direct light at the fixed primary hits, ``n_samples`` sample pairs each.
 
     Per eye sample ``s``: ``radiance[s] = mean f(w_eye, w) cos_s Le / pdf_w`` (eq. 5.4),
     ``incoming_rw[s] = mean Le^2 / pdf_w / 2pi`` and ``incoming_rb[s] = mean Le^2 / pdf_w``
@@ -215,12 +220,11 @@ def _point_in_patch(n, i, j, down, u1, u2):
 @parallel_jit
 def patch_first_shot(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, seed,
                      direction, le_over_pdf, pdf_w):
-    """``K = direction.shape[1]`` fixed light samples per patch, from points spread over it.
+    """``direction.shape[1]`` fixed samples (pairs of both techniques) per patch, from points spread over it.
 
-    Sample ``k`` of patch ``p`` starts at a point uniform on the patch (stratified with the
-    light choice by the shifted recurrence) and stores its direction, ``Le / pdf_w`` (zero
-    when shadowed) and ``pdf_w`` (zero when it carries nothing). Scene given flat, as
-    numba's parallel loops need.
+    Sample ``k`` of patch ``p`` starts at a point uniform on the patch (stratified) and
+    stores its direction, ``Le / pdf_w`` (zero when shadowed) and ``pdf_w`` (zero when it
+    carries nothing). Scene given flat, as numba's parallel loops need.
     """
     for p in prange(direction.shape[0]):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
@@ -257,13 +261,25 @@ def _patch_samples(scene, bundle, seed, p, stack, direction, le_over_pdf, pdf_w)
 def first_shot_reflected(materials, m, n_g, n_s, side, to_viewer, samples, p):
     """First-shot radiance and incoming terms leaving side ``side`` of patch ``p`` towards ``to_viewer``.
 
-    Over the patch's ``K`` samples arriving on that side: ``L = mean f cos_s Le / pdf_w``
+    Over the patch's samples arriving on that side: ``L = mean f cos_s Le / pdf_w``
     (eq. 5.5), ``I_1 = mean f cos_s Le^2 / pdf_w / 2pi`` and
     ``I_2 = 2pi mean f^2 cos_s^2 Le^2 / pdf_w`` (eq. 5.6). Returns three RGB tuples.
     """
-    direction, le_over_pdf, pdf_w = samples.direction, samples.le_over_pdf, samples.pdf_w
     frame = frame_from_normal(n_s)
     wi = to_local(frame, to_viewer)
+    if samples.lambertian[p] == 1:  # f does not depend on the viewer beyond its side
+        row = 0 if wi[2] > 0.0 else 1
+        c = samples.cached
+        return ((c[p, side, row, 0], c[p, side, row, 1], c[p, side, row, 2]),
+                (c[p, side, row, 3], c[p, side, row, 4], c[p, side, row, 5]),
+                (c[p, side, row, 6], c[p, side, row, 7], c[p, side, row, 8]))
+    return _reflected_by_samples(materials, m, n_g, frame, side, wi, samples, p)
+
+
+@jit_noalloc
+def _reflected_by_samples(materials, m, n_g, frame, side, wi, samples, p):
+    """:func:`first_shot_reflected` summed over the samples, the viewer ``wi`` in the local ``frame``."""
+    direction, le_over_pdf, pdf_w = samples.direction, samples.le_over_pdf, samples.pdf_w
     rad = (0.0, 0.0, 0.0)
     rw = (0.0, 0.0, 0.0)
     rb = (0.0, 0.0, 0.0)
@@ -296,9 +312,33 @@ class PatchLightSamples(NamedTuple):
     direction: np.ndarray  # [P, K, 3] unit direction from the sample's patch point to the light point
     le_over_pdf: np.ndarray  # [P, K, 3] Le / pdf_w, zero when shadowed
     pdf_w: np.ndarray  # [P, K] solid-angle density, zero when the sample carries nothing
+    lambertian: np.ndarray  # [P] 1 where the patch is diffuse, so eq. 5.5 is cached in ``cached``
+    cached: np.ndarray  # [P, side, sign of the viewer's local z (0: +, 1: -), 9] eq. 5.5-5.6 of a diffuse patch
 
 
 def new_patch_samples(n_patches: int, n_pairs: int) -> PatchLightSamples:
     """Zeroed :class:`PatchLightSamples` of ``n_pairs`` sample pairs per patch (0: the plain iteration)."""
     n = 2 * n_pairs
-    return PatchLightSamples(np.zeros((n_patches, n, 3)), np.zeros((n_patches, n, 3)), np.zeros((n_patches, n)))
+    return PatchLightSamples(np.zeros((n_patches, n, 3)), np.zeros((n_patches, n, 3)), np.zeros((n_patches, n)),
+                             np.zeros(n_patches, dtype=np.int8), np.zeros((n_patches, 2, 2, 9)))
+
+
+@parallel_jit
+def cache_lambertian(mesh, materials, bundle, samples):
+    """Fill ``samples.cached`` for the diffuse patches: eq. 5.5-5.6 for a viewer on either side of the shading normal."""
+    for p in prange(samples.pdf_w.shape[0]):
+        m = mesh.material[bundle.patch_triangle[p]]
+        if materials.kind[m] != DIFFUSE:
+            continue
+        n_g = (bundle.tri_normal[bundle.patch_triangle[p], 0], bundle.tri_normal[bundle.patch_triangle[p], 1],
+               bundle.tri_normal[bundle.patch_triangle[p], 2])
+        n_s = (bundle.patch_normal[p, 0], bundle.patch_normal[p, 1], bundle.patch_normal[p, 2])
+        frame = frame_from_normal(n_s)
+        for side in range(2):
+            for row in range(2):
+                wi = (0.0, 0.0, 1.0 if row == 0 else -1.0)
+                terms = _reflected_by_samples(materials, m, n_g, frame, side, wi, samples, p)
+                for t in range(3):
+                    for c in range(3):
+                        samples.cached[p, side, row, 3 * t + c] = terms[t][c]
+        samples.lambertian[p] = 1

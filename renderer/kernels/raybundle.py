@@ -10,7 +10,10 @@ One iteration of ``docs/raybundle.md`` with global direction ``d``:
 2. :func:`vertex_density` turns the patches' ``flux / area`` into Gouraud vertex values.
 3. :func:`bundle_gather` makes the eye image of the iteration at fixed primary hits.
 4. :func:`bundle_reflect` reflects the received flux towards the next direction and adds
-   the emission: the state the next iteration transfers.
+   the source term: the state the next iteration transfers. The source is the emission
+   (the plain iteration) or, with the first shot (:mod:`renderer.kernels.firstshot`), the
+   direct light reflected towards that direction; the eye then adds its own first-shot
+   direct light and the emission it sees.
 
 State layout: ``state[p, side, c]`` is the value leaving side ``side`` (0 front, 1 back)
 of patch ``p`` towards whichever of ``+d`` / ``-d`` lies in that side's hemisphere.
