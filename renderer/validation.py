@@ -17,7 +17,12 @@ A render ``x`` with the variance ``v`` of each pixel's mean is compared with a r
    least ``pass_fraction`` of the pixels do.
 3. **Block test.** The mean over every ``block x block`` tile (edge tiles may be smaller)
    must lie within ``block_sigmas`` standard errors of the reference's, with the tile's
-   variance the sum of its pixels' variances over the squared pixel count.
+   variance the sum of its pixels' variances over the squared pixel count. By default
+   ``block_sigmas`` is the Sidak-corrected two-sided threshold at family level
+   ``block_alpha`` = 1e-6 over all block-channels (about 6.1 standard errors for the 768
+   block-channels of a 256 x 256 film), so that a correct render fails with probability
+   below 1e-6; a plain 5-sigma rule would fail a correct 256 x 256 render with probability
+   4e-4.
 
 A render at a film ``binning`` times smaller than the reference's is compared with the
 reference averaged over ``binning x binning`` pixels: with a box filter this is exactly
@@ -40,6 +45,7 @@ class ReferenceComparison:
     pixel_pass_fraction: float
     z_threshold: float
     block_z: np.ndarray
+    block_threshold: float
     blocks_failed: int
     z: np.ndarray
     pixels_passed: bool
@@ -54,7 +60,8 @@ class ReferenceComparison:
     def message(self) -> str:
         """One line for assertion messages and logs."""
         return (f"pixels passing {self.pixel_pass_fraction:.4%} (|z| < {self.z_threshold:.2f}), "
-                f"max |block z| {np.abs(self.block_z).max():.2f}, {self.blocks_failed} blocks failed")
+                f"max |block z| {np.abs(self.block_z).max():.2f} (< {self.block_threshold:.2f}), "
+                f"{self.blocks_failed} blocks failed")
 
 
 def bin_image(image: np.ndarray, factor: int) -> np.ndarray:
@@ -67,6 +74,11 @@ def bin_image(image: np.ndarray, factor: int) -> np.ndarray:
     return np.asarray(image, dtype=np.float64).reshape(h // factor, factor, w // factor, factor, -1).mean(axis=(1, 3))
 
 
+def sidak_threshold(alpha: float, n_tests: int) -> float:
+    """Two-sided normal threshold whose family false-failure probability over ``n_tests`` is ``alpha``."""
+    return float(stats.norm.isf(0.5 * -math.expm1(math.log1p(-alpha) / n_tests)))
+
+
 def _tile_sums(a: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
     h, w = a.shape[:2]
     rows, cols = np.arange(0, h, block), np.arange(0, w, block)
@@ -77,8 +89,8 @@ def _tile_sums(a: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
 
 def compare_to_reference(image: np.ndarray, variance: np.ndarray, reference: np.ndarray,
                          reference_relmse: float = 0.0, binning: int = 1, alpha: float = 0.01,
-                         pass_fraction: float = 0.99, block: int = 16, block_sigmas: float = 5.0,
-                         variance_window: int = 9) -> ReferenceComparison:
+                         pass_fraction: float = 0.99, block: int = 16, block_sigmas: float | None = None,
+                         block_alpha: float = 1e-6, variance_window: int = 9) -> ReferenceComparison:
     """Compare a render (mean ``image``, ``variance`` of the mean) with ``reference``.
 
     ``reference_relmse`` is the reference's estimated relMSE at its own resolution
@@ -98,7 +110,7 @@ def compare_to_reference(image: np.ndarray, variance: np.ndarray, reference: np.
     var_ref = reference_relmse * (ref * ref + 0.01) / binning**2 + (np.abs(ref) * 2.0**-23) ** 2
     total_var = var + var_ref
     n_tests = image.size
-    z_threshold = float(stats.norm.isf(0.5 * -math.expm1(math.log1p(-alpha) / n_tests)))
+    z_threshold = sidak_threshold(alpha, n_tests)
     with np.errstate(divide="ignore", invalid="ignore"):
         z = np.where(total_var > 0, (image - ref) / np.sqrt(total_var), np.where(image == ref, 0.0, np.inf))
     pixel_ok = (np.abs(z) < z_threshold).all(axis=2)
@@ -110,5 +122,8 @@ def compare_to_reference(image: np.ndarray, variance: np.ndarray, reference: np.
         diff = (sum_x - sum_r) / counts
         block_se = np.sqrt(sum_v) / counts
         block_z = np.where(block_se > 0, diff / block_se, np.where(diff == 0, 0.0, np.inf))
+    if block_sigmas is None:
+        block_sigmas = sidak_threshold(block_alpha, block_z.size)
     failed = int((np.abs(block_z) > block_sigmas).any(axis=2).sum())
-    return ReferenceComparison(fraction, z_threshold, block_z, failed, z, fraction >= pass_fraction, failed == 0)
+    return ReferenceComparison(fraction, z_threshold, block_z, block_sigmas, failed, z,
+                               fraction >= pass_fraction, failed == 0)

@@ -69,6 +69,22 @@ def power_weight(pdfs, counts, i, beta):
 
 
 @inline_jit
+def power_pair_weight(pdf_this, pdf_other, beta):
+    """Power weight (eq. 3.4) of one sample from each of two strategies, in ratio form.
+
+    The same weight and the same guards as :func:`power_weight` with ``pdfs = (pdf_this,
+    pdf_other)`` and counts ``(1, 1)``, without building arrays: a path tracer's NEE and BSDF
+    sampling call it per vertex. ``beta = 2`` is computed by one product.
+    """
+    if not (pdf_this > 0.0 and pdf_this < math.inf and pdf_other < math.inf):
+        return 0.0
+    ratio = pdf_other / pdf_this
+    if beta == 2.0:
+        return 1.0 / (1.0 + ratio * ratio)
+    return 1.0 / (1.0 + ratio**beta)
+
+
+@inline_jit
 def maximum_weight(pdfs, counts, i, unused=0.0):
     """1 / #ties for the largest ``N_i p_i``, else 0 (eq. 3.5)."""
     own = counts[i] * pdfs[i]

@@ -22,6 +22,8 @@ import math
 import numpy as np
 from numba import prange
 
+from misseries.kernels.weights import power_pair_weight
+
 from . import vec
 from .bsdf import bsdf_eval, bsdf_pdf, bsdf_sample, has_nondelta
 from .bvh import any_hit, closest_hit, new_stack
@@ -32,7 +34,6 @@ from .frame import frame_from_normal, to_local, to_world
 from .geometry import offset_origin, surface_point
 from .jit import jit, jit_noalloc, parallel_jit
 from .lights import emitted, light_pdf_a, sample_light_point
-from .mis import power_heuristic
 from .rng import sample_key, uniform
 
 DIMS_PER_VERTEX = 7
@@ -65,7 +66,7 @@ def trace_path(scene, key, row, col, stack):
                 if not prev_delta:
                     cos_light = abs(vec.dot(n_g, wi_world))
                     pdf_light_w = light_pdf_a(scene, tri) * t * t / cos_light if cos_light > 0.0 else 0.0
-                    weight = power_heuristic(prev_pdf_w, pdf_light_w)
+                    weight = power_pair_weight(prev_pdf_w, pdf_light_w, 2.0)
                 total = vec.add(total, vec.scale(vec.mul(throughput, le), weight))
         if max_depth >= 0 and depth >= max_depth:
             break
@@ -126,7 +127,7 @@ def _next_event(scene, frame, p, n_g, wi, m, key, base, stack):
     if any_hit(scene.bvh, origin, vec.scale(segment, 1.0 / seg_len), 0.0, seg_len * (1.0 - _SHADOW_EPS), stack):
         return black, 1
     pdf_light_w = pdf_a * dist2 / cos_light
-    weight = power_heuristic(pdf_light_w, bsdf_pdf(scene.materials, m, wi, wo))
+    weight = power_pair_weight(pdf_light_w, bsdf_pdf(scene.materials, m, wi, wo), 2.0)
     return vec.scale(vec.mul(f, le), abs(wo[2]) * weight / pdf_light_w), 1
 
 

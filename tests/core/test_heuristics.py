@@ -65,6 +65,19 @@ def test_power_survives_huge_and_tiny_densities():
     assert w[0, 0, 0] == 1.0 and w[1, 0, 0] == 0.0
 
 
+def test_pair_form_is_the_power_weight_of_two_strategies():
+    from misseries.kernels.weights import power_pair_weight, power_weight
+
+    rng = np.random.default_rng(7)
+    pairs = np.concatenate([rng.exponential(1.0, (200, 2)), [[0.0, 1.0], [1.0, 0.0], [0.0, 0.0], [1.0, np.inf], [1e300, 1e-300]]])
+    ones = np.ones(2)
+    for beta in (2.0, 0.5, 3.0):
+        for a, b in pairs:
+            pair = power_pair_weight(a, b, beta)
+            general = power_weight(np.array([a, b]), ones, 0, beta)
+            assert pair == pytest.approx(general, rel=1e-14, abs=1e-300), (a, b, beta)
+
+
 def test_seed_weights_are_the_seed_formula():
     terms = np.array([[1.0, 2.0, 0.0]])
     pdfs = np.array([[[0.5, 0.25, 0.0]], [[0.2, 0.5, 0.0]]])

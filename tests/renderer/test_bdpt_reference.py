@@ -2,7 +2,7 @@
 
 The comparison is the path tracer's (:func:`tests.renderer.test_path_reference.check`, i.e.
 :func:`renderer.validation.compare_to_reference`: per-pixel Sidak z-test at family level
-0.01 passing on 99% of the pixels, and every 16 x 16 block mean within 5 standard errors;
+0.01 passing on 99% of the pixels, and every 16 x 16 block mean within the Sidak threshold at family level 1e-6;
 false failures as stated there). Every scene is rendered on a film 4 x 4 times smaller than
 the reference's (its pixels are exactly the reference's 4 x 4 means): BDPT's error bars come
 from ``BATCHES`` independent renders (light-tracing splats are not in a pixel's own

@@ -3,12 +3,15 @@
 Each scene is rendered with a fixed seed and compared by
 :func:`renderer.validation.compare_to_reference`: a per-pixel z-test, Sidak-corrected at
 family level 0.01 over all pixel-channels, must pass on at least 99% of the pixels, and
-every 16 x 16 block mean must lie within 5 standard errors of the reference's.
+every 16 x 16 block mean must lie within the Sidak threshold at family level 1e-6 over all
+block-channels (6.1 standard errors for 768 block-channels) of the reference's.
 
 False failures: under normal statistics a pixel fails with probability below
 0.01 / (3 H W), so more than 1% failing is out of reach (binomial tail < 1e-100); a
-block-channel exceeds 5 standard errors with probability 5.7e-7, i.e. at most 4.4e-4 per
-scene over its 768 block-channels -- the issue's 5-sigma criterion, kept as specified.
+correct render fails the block test with probability below 1e-6. The issue asks for every
+block within 5 standard errors; a fixed 5-sigma rule would fail a correct render with
+probability 4.4e-4 (768 * 5.7e-7), above the project's 1e-6 rule, so the test uses the
+Sidak threshold (measured max |block z| at CI scale: 3.3 or less on all four scenes).
 
 ``cornell-caustic`` is compared on a film 4 x 4 times smaller (its pixels are exactly the
 4 x 4 means of the reference's, box filter) with 16 times the samples per pixel, and

@@ -1,8 +1,8 @@
 """The reference comparison itself: it accepts noise-consistent images and rejects biased ones.
 
 Synthetic images with Gaussian noise of known variance; fixed seeds. A right image fails
-the block criterion with probability at most 768 * 5.7e-7 = 4.4e-4 (see
-test_path_reference.py), the per-pixel criterion practically never.
+the block criterion with probability below 1e-6 (its threshold is Sidak-corrected at that
+family level), the per-pixel criterion practically never.
 """
 
 import numpy as np
