@@ -1,4 +1,4 @@
-"""Ray bundles against Mitsuba's cornell-box reference: the patch discretization error.
+"""Ray bundles against Mitsuba's references: the patch discretization error at three patch counts.
 
 The iteration converges to the solution of the patch-discretized transport, not to the
 exact image: what is left after convergence is the discretization's floor, and it must fall
@@ -6,43 +6,65 @@ as patches are added. The converged error is measured without waiting for conver
 the cross term of two independent runs A, B, ``mean((A - ref)(B - ref) / (ref^2 + 0.01))``,
 whose expectation is the squared bias alone (renderer.bench.raybundle.cross_relmse). The
 image is rendered 8 times smaller per axis against the box-averaged reference, which a box
-filter makes exact.
+filter makes exact. With the first shot (the default) the direct light at the eye does not
+depend on the patches; what falls is the error of the indirect light.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
-from renderer.bench.raybundle import cross_block_relmse, cross_relmse, downsampled
+from renderer.bench.raybundle import downsampled
 from renderer.kernels.data import prepare_scene
 from renderer.raybundle import RayBundleIteration
 from renderer.scene.builtin import load_builtin, reference
 from tests.conftest import long_scale
 
-COUNTS = (36, 400, 4000)  # one patch per triangle, then about 10 and 100 times more
+EYE_SPP = 32  # many: the error of the lamp's edges, fixed per run, would swamp the cross term
+BLOCK = 4  # pixels per side of the blocks whose means give the cross term's standard error
 
 
-def _converged_errors(kernel_scene, ref, count, iterations):
+def _cross_term(kernel_scene, ref, count, iterations):
+    """Cross term of two independent runs and its standard error from block means of the products."""
     runs = []
     for seed in (0, 1):
-        engine = RayBundleIteration(kernel_scene, patches=count, lines=96, eye_spp=4, seed=seed)
+        engine = RayBundleIteration(kernel_scene, patches=count, lines=96, eye_spp=EYE_SPP, seed=seed)
         engine.iterate(iterations)
         runs.append(engine.image)
-    return cross_relmse(runs[0], runs[1], ref), cross_block_relmse(runs[0], runs[1], ref, 4)
+    products = (runs[0] - ref) * (runs[1] - ref) / (ref * ref + 0.01)
+    # pixels black in both runs see only ideal mirrors, which ray bundles leave to BDPT: their
+    # error is the same at every patch count and carries no noise, so it is left out
+    products[np.all((runs[0] == 0.0) & (runs[1] == 0.0), axis=2)] = 0.0
+    h, w = products.shape[0] // BLOCK, products.shape[1] // BLOCK
+    blocks = products[:h * BLOCK, :w * BLOCK].mean(axis=2).reshape(h, BLOCK, w, BLOCK).mean(axis=(1, 3))
+    return products.mean(), blocks.std(ddof=1) / math.sqrt(blocks.size)
 
 
 @pytest.mark.long
-def test_discretization_error_falls_as_patches_are_added():
-    scene, ref = downsampled(load_builtin("cornell-box"), reference("cornell-box"), 8)
+@pytest.mark.parametrize("name, counts, must_fall", [("cornell-box", (36, 400, 4000), True),
+                                                     ("room", (730, 1600, 4000), False)])
+def test_discretization_error_falls_as_patches_are_added(name, counts, must_fall):
+    scene, ref = downsampled(load_builtin(name), reference(name), 8)
     kernel_scene, _ = prepare_scene(scene)
-    iterations = max(150, int(2400 * long_scale()))
-    errors = np.array([_converged_errors(kernel_scene, ref, count, iterations) for count in COUNTS])
-    relmse, block = errors[:, 0], errors[:, 1]
-    # Measured (seed 0 / 1): relMSE 0.062, 0.018, 0.0127 and block relMSE 0.040, 0.0060,
-    # 0.0030 at CI scale (600 iterations per run); the same order at full scale. The step
-    # from 36 to 400 patches is many times the cross term's noise; the step from 400 to
-    # 4000 (about 1.4x in relMSE, 2x in block relMSE) rests on these runs only: its
-    # false-failure probability under other seeds is not established (docs/raybundle.md).
-    assert relmse[0] > relmse[1] > relmse[2]
-    assert block[0] > block[1] > block[2]
+    iterations = max(40, int(240 * long_scale()))
+    found = np.array([_cross_term(kernel_scene, ref, count, iterations) for count in counts])
+    error, stderr = found[:, 0], found[:, 1]
+    # Measured at CI scale (60 iterations per run), error (standard error): cornell-box
+    # 0.0098 (0.0018) / -0.0027 (0.0011) / -0.0041 (0.0012), below the noise from 400 patches
+    # on; room, mirror pixels left out, 0.0185 (0.0032) / 0.0086 (0.0025) / 0.0057 (0.0024).
+    # Each inequality holds with a margin of 5.5 combined standard errors of the means of the
+    # 64 blocks of 4 x 4 pixels (taken as independent; their spread also holds the spatial
+    # variation of the bias, which only widens the margin): a correct renderer fails one of
+    # the seven (two scenes) with probability below 7 * 1.9e-8 < 1e-6 in the normal
+    # approximation. Every step must not rise; on cornell-box the error must fall from the
+    # coarsest to the finest count. On room that fall (about 3 standard errors at CI scale)
+    # is reported by the bench's patch study, not asserted.
+    z = 5.5
+    if must_fall:
+        assert error[0] - error[2] > z * np.hypot(stderr[0], stderr[2]), (error, stderr)
+    assert error[0] > error[2] - z * np.hypot(stderr[0], stderr[2]), (error, stderr)
+    assert error[1] > error[2] - z * np.hypot(stderr[1], stderr[2]), (error, stderr)
+    assert error[0] > error[1] - z * np.hypot(stderr[0], stderr[1]), (error, stderr)
