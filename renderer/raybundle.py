@@ -47,9 +47,9 @@ from renderer.patches import Patches, subdivide
 
 DEFAULT_PATCHES = 25_000
 DEFAULT_LINES = 512
-DEFAULT_EYE_SPP = 4
+DEFAULT_EYE_SPP = 16
 DEFAULT_BURN_IN = 16
-DEFAULT_FIRST_SHOT_EYE = 16  # first-shot sample pairs per eye sample (64 per pixel at 4 eye samples)
+DEFAULT_FIRST_SHOT_EYE = 64  # first-shot sample pairs per pixel, shared out over its eye samples
 DEFAULT_FIRST_SHOT_PATCH = 16  # fixed first-shot sample pairs per patch
 _DIRECTION_STREAM = 2**40  # the "pixel" index of the per-iteration random numbers
 
@@ -195,7 +195,7 @@ class RayBundleIteration:
         whose source is the emission.
     first_shot_eye, first_shot_patch
         Sample pairs of the first shot (a light sample and a cosine-weighted direction) per
-        eye sample and per patch.
+        pixel (shared out over its eye samples, at least one each) and per patch.
     seed
         Seeds the directions, grid shifts and eye jitter.
     """
@@ -227,6 +227,7 @@ class RayBundleIteration:
             raise ValueError(f"first_shot: expected True or False, got {first_shot!r}")
         self.first_shot = bool(first_shot)
         first_shot_eye = _positive_int("first_shot_eye", first_shot_eye) if self.first_shot else 0
+        first_shot_eye = -(-first_shot_eye // self.eye_spp)  # per eye sample, rounded up
         first_shot_patch = _positive_int("first_shot_patch", first_shot_patch) if self.first_shot else 0
         self.bundle = bundle_data(kernel_scene, self.patches)
         self.eye = eye_samples(kernel_scene, self.bundle, self.eye_spp, self.seed, first_shot_eye)

@@ -9,9 +9,9 @@ instead (``docs/raybundle.md``).
 
 Options: ``patches`` (target count, default 25,000), ``max_edge`` (instead of a count),
 ``lines`` (lines per axis, default 512), ``eye_spp`` (fixed primary hits per pixel,
-default 4), ``burn_in`` (iterations before averaging, default 16), ``first_shot`` (direct
+default 16), ``burn_in`` (iterations before averaging, default 16), ``first_shot`` (direct
 light by light sampling, once; default 1, 0 for the plain iteration), ``first_shot_eye`` and
-``first_shot_patch`` (its light samples per eye sample and per patch, default 16 each).
+``first_shot_patch`` (its sample pairs per pixel and per patch, default 64 and 16).
 """
 
 from __future__ import annotations
