@@ -39,6 +39,7 @@ nav:
       - Kernels: renderer-kernels.md
       - BDPT: bdpt.md
       - Ray bundles: raybundle.md
+      - Combined renderer: combined.md
   - API:
       - Core: api/core.md
       - Allocation: api/allocation.md
