@@ -102,7 +102,7 @@ def test_prefix_weights_give_the_known_answer(scene_name, diffuse_furnace, mixed
     if scene_name == "mixed":
         bundles = np.mean([r.images["raybundle"].mean() for r in results])
         assert bundles < 1.9  # the mirror paths are missing from the ray bundles
-        assert 0.05 < share < 0.95  # both techniques take part
+        assert share > 0.3  # the ray bundles take a large share: a lost specular class would show
 
 
 def test_weighted_parts_add_up_and_weights_are_shares(mixed):
