@@ -196,9 +196,9 @@ class CombinedRenderer:
     0.2, half per technique, within ``2 .. pilot_spp`` BDPT images and ``16 .. pilot_iterations``
     iterations; without it the pilot has ``pilot_spp`` images and ``pilot_iterations`` iterations),
     ``pilot_stride`` (the BDPT pilot samples every 2nd row and column; variances are pooled
-    over the sampled pixels), ``bundle_floor`` (16: a ray-bundle iteration's variance is at
-    least this times the pixel's squared mean; a short pilot chain rarely sees the rare
-    directions that carry direct light from a small lamp and would report far too little),
+    over the sampled pixels), ``bundle_floor`` (0: a ray-bundle iteration's variance is at
+    least this times the pixel's squared mean; a guard for chains whose direct light comes
+    from rare directions, which a short pilot misses: docs/combined.md, Limits),
     and the ray-bundle options ``patches``, ``lines``, ``eye_spp``, ``burn_in``.
     """
 
@@ -206,7 +206,8 @@ class CombinedRenderer:
                  objective: str = "relative", pilot_spp: int = 8, pilot_iterations: int = 64, min_spp: int = 1,
                  bdpt_heuristic: str = "power", patches: int = 25_000, lines: int = 256, eye_spp: int = 4,
                  burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 8, cost_bdpt: float | None = None,
-                 cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2, pilot_stride: int = 2, bundle_floor: float = 16.0):
+                 cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
+                 pilot_stride: int = 2, bundle_floor: float = 0.0):
         if weights not in WEIGHTINGS:
             raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
         if objective not in OBJECTIVES:
