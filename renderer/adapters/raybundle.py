@@ -21,7 +21,10 @@ generalized balance heuristic (:func:`misseries.heuristics.seed_path_weights`, d
 eq. 3.7-3.8) with ``S_k = sum_j L_j^2 / P_kj`` already summed: :func:`seed_weights` hands the
 core a single term of value 1 and density ``1 / S_k``, for which the core's sum is exactly
 ``S_k``, so the weighting and its guards stay in the core. RGB values are reduced to one
-scalar per sample by the mean over the channels.
+scalar per sample by the mean over the channels. With the first shot (the engine's default)
+the direct term ``j = 1`` of both sums comes from the first shot's light samples and the rest
+from the iteration, each with the expectation it has in the plain iteration (docs/raybundle.md
+eq. 5.6), so the weights are formed the same way.
 
 :class:`RayBundleAdapter` runs the iteration with incoming terms and accumulates, per
 pixel, the plain image, the seed-weighted image and the mean weight, with batch-mean
