@@ -12,6 +12,7 @@ import pytest
 from renderer.kernels.data import prepare_scene
 from renderer.kernels.raybundle import N_CHUNKS, bundle_reflect, bundle_transfer, transfer_line
 from renderer.raybundle import RayBundleIteration, iteration_direction
+from renderer.scene.model import ROUGH_CONDUCTOR
 from tests.renderer.raybundle_scenes import ALBEDO, LE, box_quads, enclosure, scene_of_quads
 
 def test_transfer_line_conserves_power_on_any_list_of_hits():
@@ -162,15 +163,22 @@ def _wall_means(engine, state):
                      for w in range(6)])
 
 
-def test_first_shot_source_has_the_expectation_of_the_plain_first_bounce(one_thread):
+@pytest.mark.parametrize("glossy", [False, True])
+def test_first_shot_source_has_the_expectation_of_the_plain_first_bounce(one_thread, glossy):
     # A room lit by a small emitting box: what the first shot makes the iteration's source
-    # (the direct light reflected by each patch) must have the expectation of the plain
-    # iteration's first bounce, Le transferred along a random direction and reflected.
+    # (the direct light reflected by each patch towards a fixed direction) must have the
+    # expectation of the plain iteration's first bounce, Le transferred along a random
+    # direction and reflected towards it. Diffuse walls take the cached sums, GGX walls
+    # (alpha 0.3) evaluate their BSDF per stored sample.
     # Beyond the source both run the same transport, so their images share their expectation
     # on the patches; at the eye the first shot replaces the Gouraud-interpolated direct light
     # by the exact one at each hit (sharper shadows: docs/raybundle.md).
     scene = scene_of_quads([box_quads(1.0, inward=True), box_quads(0.15, inward=False)], [False, True])
+    if glossy:
+        scene = scene._replace(materials=scene.materials._replace(kind=np.array([ROUGH_CONDUCTOR], np.int32),
+                                                                  alpha=np.array([0.3])))
     kernel_scene, _ = prepare_scene(scene)
+    d_out = np.array([0.48, -0.6, 0.64])
     plain = RayBundleIteration(kernel_scene, patches=300, lines=48, eye_spp=1, burn_in=0, first_shot=False)
     emission = plain.state.copy()
     bounces = []
@@ -179,13 +187,15 @@ def test_first_shot_source_has_the_expectation_of_the_plain_first_bounce(one_thr
         flux_chunks = np.zeros((N_CHUNKS,) + emission.shape)
         bundle_transfer(kernel_scene.bvh, plain.bundle, d, plain.lines, sx, sy, emission, flux_chunks)
         reflected = np.zeros_like(emission)
-        bundle_reflect(kernel_scene, plain.bundle, plain.source, flux_chunks.sum(axis=0), d, d, reflected)
+        bundle_reflect(kernel_scene, plain.bundle, plain.source, flux_chunks.sum(axis=0), d, d_out, reflected)
         bounces.append(_wall_means(plain, reflected - emission))
     sources = []
     for seed in range(120):
         first = RayBundleIteration(kernel_scene, patches=plain.patches, lines=2, eye_spp=1, burn_in=0,
                                    first_shot_patch=4, seed=seed)
-        sources.append(_wall_means(first, first.state))
+        source = np.zeros_like(first.state)
+        bundle_reflect(kernel_scene, first.bundle, first.source, np.zeros_like(first.state), d_out, d_out, source)
+        sources.append(_wall_means(first, source))
     bounces, sources = np.array(bounces), np.array(sources)
     difference = bounces.mean(axis=0) - sources.mean(axis=0)
     stderr = np.sqrt(bounces.var(axis=0, ddof=1) / len(bounces) + sources.var(axis=0, ddof=1) / len(sources))
@@ -193,9 +203,9 @@ def test_first_shot_source_has_the_expectation_of_the_plain_first_bounce(one_thr
     # first shot with probability below 18 * 3.8e-8 < 1e-6 (Sidak, normal approximation)
     assert np.all(stderr > 0.0)
     assert np.all(np.abs(difference / stderr) < 5.5), difference / stderr
-    # the check can fail: the walls' direct light is over 20 standard errors above zero (measured:
-    # about 26), so an error of a fifth in it shows
-    assert np.all(sources.mean(axis=0) > 20.0 * stderr)
+    # the check can fail: the walls' direct light is over 10 standard errors above zero (measured:
+    # at least 24 diffuse, 12 GGX), so an error of half of it (a lost factor 2, a lost lobe) shows
+    assert np.all(sources.mean(axis=0) > 10.0 * stderr)
 
 
 def test_image_does_not_depend_on_the_thread_count():
