@@ -18,6 +18,7 @@ A technique may get a zero share unless ``minimum_share`` forbids it.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -116,13 +117,43 @@ def solve(
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
     if method == "grid":
         shares, evaluations = _grid(problem, grid_resolution)
-    else:
-        initial = _initial_shares(problem, start)
+        return _finish(problem, shares, method, evaluations)
+    starts = [_initial_shares(problem, start)] if start is not None else _default_starts(problem)
+    best, best_value, evaluations = None, np.inf, 0
+    for initial in starts:
         if method == "projected-gradient":
-            shares, evaluations = _projected_gradient(problem, initial, tolerance, max_evaluations)
+            shares, used = _projected_gradient(problem, initial, tolerance, max_evaluations)
         else:
-            shares, evaluations = _nlopt(problem, initial, method, tolerance, max_evaluations)
-    return _finish(problem, shares, method, evaluations)
+            shares, used = _nlopt(problem, initial, method, tolerance, max_evaluations)
+        evaluations += used
+        value = problem.objective(shares)[0]
+        if best is None or value < best_value:
+            best, best_value = shares, value
+    return _finish(problem, best, method, evaluations)
+
+
+COARSE_GRID_POINTS = 300
+
+
+def _default_starts(problem: AllocationProblem) -> list[np.ndarray]:
+    """Equal shares and the best point of a coarse simplex lattice.
+
+    The variance is not convex in the shares in general (a generated three-technique
+    problem had a local minimum at a vertex six times worse than the global one), so a
+    local method started only from equal shares can stop far from the optimum. The coarse
+    lattice (at most :data:`COARSE_GRID_POINTS` points) puts a second start in the right
+    basin; the better of the two local optima is returned.
+    """
+    equal = _initial_shares(problem, None)
+    n = problem.technique_count
+    resolution = 1
+    while math.comb(resolution + 1 + n - 1, n - 1) <= COARSE_GRID_POINTS:
+        resolution += 1
+    try:
+        coarse, _ = _grid(problem, resolution)
+    except ValueError:
+        return [equal]
+    return [equal, coarse]
 
 
 def grid_shares(technique_count: int, resolution: int, minimum_share: float = 0.0) -> np.ndarray:
