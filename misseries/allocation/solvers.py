@@ -336,7 +336,7 @@ def _nlopt(problem, shares, method, tolerance, max_evaluations):
     try:
         optimizer.optimize(initial)
     except nlopt.RoundoffLimited:
-        pass
+        pass  # the objective already recorded the best point seen in ``state``
     if state["best"] is None:
         raise ValueError("start: the variance is infinite at every point the solver tried (a region is uncovered)")
     return project_to_simplex(state["best"], floor), state["evaluations"]
