@@ -129,7 +129,17 @@ def solve(
         value = problem.objective(shares)[0]
         if best is None or value < best_value:
             best, best_value = shares, value
-    return _finish(problem, best, method, evaluations)
+    notes = ()
+    if method != "projected-gradient" and kkt_residual(problem, best) > POLISH_KKT:
+        # NLopt can stop early (round-off limits); projected gradient finishes from there.
+        polished, used = _projected_gradient(problem, best, tolerance, max_evaluations)
+        evaluations += used
+        if problem.objective(polished)[0] <= best_value:
+            best, notes = polished, ("polished by projected gradient",)
+    return _finish(problem, best, method, evaluations, notes)
+
+
+POLISH_KKT = 1e-7
 
 
 COARSE_GRID_POINTS = 300
@@ -254,7 +264,11 @@ def _projected_gradient(problem, shares, tolerance, max_evaluations):
     step = 1.0 / max(np.abs(gradient).max(), np.finfo(float).tiny)
     while evaluations < max_evaluations:
         while True:
-            trial = project_to_simplex(shares - step * gradient, problem.minimum_share)
+            point = shares - step * gradient
+            if not np.all(np.isfinite(point)):  # a huge Barzilai-Borwein step overflowed
+                step = 1.0 / max(np.abs(gradient).max(), np.finfo(float).tiny)
+                point = shares - step * gradient
+            trial = project_to_simplex(point, problem.minimum_share)
             trial_value, trial_gradient = problem.objective(trial)
             evaluations += 1
             decrease = np.dot(gradient, shares - trial)
@@ -358,12 +372,11 @@ def _grid(problem, resolution):
     return best, len(candidates)
 
 
-def _finish(problem, shares, method, evaluations) -> Allocation:
+def _finish(problem, shares, method, evaluations, notes=()) -> Allocation:
     counts = problem.counts(shares)
     variance, _ = problem.model.value_and_gradient(counts)
-    notes = ()
     if problem.minimum_share > 0:
-        notes = (f"defensive minimum share {problem.minimum_share:g}",)
+        notes = (*notes, f"defensive minimum share {problem.minimum_share:g}")
     return Allocation(
         shares=shares,
         counts=counts,
