@@ -44,7 +44,9 @@ def chain(*ops):
 _RECT = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], dtype=float)
 
 
-def _faces_of_cube():
+def box_quads(half=1.0, inward=False):
+    """Six quads of the axis-aligned box [-half, half]^3, counter-clockwise seen from the side
+    the normals point to (outward, or inward for an enclosure)."""
     quads = []
     for axis in range(3):
         for sign in (-1.0, 1.0):
@@ -52,12 +54,11 @@ def _faces_of_cube():
             corners = []
             for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
                 p = np.zeros(3)
-                p[axis], p[u], p[v] = sign, a, b
+                p[axis], p[u], p[v] = sign * half, a * half, b * half
                 corners.append(p)
-            corners = np.array(corners)
-            if sign < 0:
+            if (sign > 0) == inward:
                 corners = corners[::-1]
-            quads.append(corners)
+            quads.append(np.array(corners))
     return quads
 
 
@@ -86,7 +87,7 @@ class Builder:
         self.n_shapes += 1
 
     def cube(self, m, material, emitter=-1):
-        for corners in _faces_of_cube():
+        for corners in box_quads():
             self._quad(corners, m, material, emitter)
         self.n_shapes += 1
 

@@ -7,27 +7,10 @@ import math
 import numpy as np
 
 from renderer.scene.model import DIFFUSE, Camera, Emitters, Materials, Mesh, Scene
+from tests.renderer.handmade import box_quads
 
 ALBEDO = np.array([0.2, 0.3, 0.4])
 LE = np.array([1.0, 0.5, 0.25])
-
-
-def box_quads(half, inward):
-    """Six quads of an axis-aligned box [-half, half]^3, normals inward or outward."""
-    quads = []
-    for axis in range(3):
-        for sign in (-1.0, 1.0):
-            u, v = (axis + 1) % 3, (axis + 2) % 3
-            corners = []
-            for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
-                p = np.zeros(3)
-                p[axis], p[u], p[v] = sign * half, a * half, b * half
-                corners.append(p)
-            outward = sign > 0
-            if outward == inward:
-                corners = corners[::-1]
-            quads.append(np.array(corners))
-    return quads
 
 
 def scene_of_quads(quad_groups, emitting, size=24):

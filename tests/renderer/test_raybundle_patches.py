@@ -8,6 +8,7 @@ import pytest
 from renderer.kernels.lattice import lattice_patch, lattice_vertex, locate, patch_corners
 from renderer.patches import subdivide, vertex_values
 from renderer.scene.model import Mesh
+from tests.renderer.handmade import box_quads
 
 
 def _mesh(positions, triangles, normals=None, shape=None, material=None):
@@ -31,19 +32,10 @@ def _quad():
 def _cube_faces():
     """A unit cube as six separate quads (own vertices per face), outward normals."""
     positions, triangles = [], []
-    for axis in range(3):
-        for sign in (-1.0, 1.0):
-            u, v = (axis + 1) % 3, (axis + 2) % 3
-            corners = []
-            for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
-                p = np.zeros(3)
-                p[axis], p[u], p[v] = sign, a, b
-                corners.append(p)
-            if sign < 0:
-                corners = corners[::-1]
-            base = len(positions)
-            positions += corners
-            triangles += [[base, base + 1, base + 2], [base, base + 2, base + 3]]
+    for corners in box_quads():
+        base = len(positions)
+        positions += list(corners)
+        triangles += [[base, base + 1, base + 2], [base, base + 2, base + 3]]
     return _mesh(positions, triangles)
 
 
