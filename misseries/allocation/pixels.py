@@ -4,29 +4,38 @@ A renderer that combines a per-pixel sampler (BDPT: ``n_p`` samples at pixel ``p
 with variance ``var_b(p)``) and a global iteration that improves every pixel at once (ray
 bundles: ``M`` iterations, per-iteration variance ``var_r(p)``) by inverse-variance
 weights has the pixel variance ``1 / (n_p a_p + M b_p)`` with the precisions
-``a_p = 1 / var_b(p)`` and ``b_p = 1 / var_r(p)``. The budget problem is
+``a_p = 1 / var_b(p)`` and ``b_p = 1 / var_r(p)``. A part of the pixel that only the sampler
+renders (BDPT's specular class, which ray bundles cannot make) adds ``d_p / n_p``, with ``d_p``
+its per-sample variance (the *exclusive* variance). The budget problem is
 
-    minimise  V(n, M) = sum_p q_p / (n_p a_p + M b_p)                         (C.2)
+    minimise  V(n, M) = sum_p q_p (d_p / n_p + 1 / (n_p a_p + M b_p))         (C.2)
     subject to  c_b sum_p n_p + c_r M = C,   n_p >= 0,  M >= 0,
 
 with ``q_p >= 0`` an importance per pixel (1 for the plain variance sum; ``1 / (ref^2 + eps)``
 aims at the relative MSE). :class:`PixelVarianceModel` is the model in the form the generic
 solvers of :mod:`misseries.allocation.solvers` take (one "technique" per pixel plus the
-iteration); :func:`solve_pixels` solves it exactly for any number of pixels: for a fixed
-``M`` the optimum is water-filling (eq. (C.3))
+iteration); :func:`solve_pixels` solves it for any number of pixels: for a fixed
+``M`` and ``d = 0`` the optimum is water-filling (eq. (C.3))
 
     n_p = max(0, mu sqrt(q_p / a_p) - M b_p / a_p),   mu chosen to spend the budget,
 
-and ``min_n V`` is convex in ``M``, which a bounded scalar search finds (eq. (C.4)).
+solved exactly on sorted breakpoints; with ``d_p > 0`` each pixel's count is the root of its
+KKT condition ``q_p (d_p / n^2 + a_p / (n a_p + M b_p)^2) = L`` (a pixel with ``d_p > 0``
+always gets samples), found by monotone Newton steps, with ``L`` the multiplier that spends
+the budget. ``V`` is jointly convex in ``(n, M)`` (``1 / (n a + M b)`` and ``d / n`` are), so
+``min_n V`` is convex in ``M``, which a bounded scalar search finds (eq. (C.4)).
 :func:`round_pixel_counts` makes integer counts that stay within the budget.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize_scalar
+
+from misseries.kernels.jit import jit
 
 
 def _per_pixel(name: str, values, shape=None) -> np.ndarray:
@@ -39,21 +48,26 @@ def _per_pixel(name: str, values, shape=None) -> np.ndarray:
 
 
 class PixelVarianceModel:
-    """``V(n, M) = sum_p q_p / (n_p a_p + M b_p)`` over the pixels that have a precision (eq. (C.2)).
+    """``V(n, M) = sum_p q_p (d_p / n_p + 1 / (n_p a_p + M b_p))`` over the covered pixels (eq. (C.2)).
 
-    ``precision_sampler`` is ``a_p`` (samples' inverse variance), ``precision_iteration``
-    ``b_p``; ``importance`` is ``q_p`` (default 1). A pixel with ``a_p = b_p = 0`` has no
-    variance estimate from either technique and leaves the objective (it is constant).
-    Counts are ordered ``(n_1, ..., n_P, M)``: ``technique_count = P + 1``, as the generic
-    solvers expect. ``value`` is ``inf`` where a pixel with precision gets no sample at all.
+    ``precision_sampler`` is ``a_p`` (samples' inverse variance of the part both techniques
+    render), ``precision_iteration`` ``b_p``; ``exclusive_variance`` is ``d_p``, the per-sample
+    variance of the part only the sampler renders (default 0); ``importance`` is ``q_p``
+    (default 1). A pixel with ``a_p = b_p = d_p = 0`` has no variance estimate and leaves the
+    objective (it is constant). Counts are ordered ``(n_1, ..., n_P, M)``:
+    ``technique_count = P + 1``, as the generic solvers expect. ``value`` is ``inf`` where a
+    covered pixel gets no sample it needs (``n_p = 0`` with ``d_p > 0``, or no sample at all).
     """
 
-    def __init__(self, precision_sampler, precision_iteration, importance=None):
+    def __init__(self, precision_sampler, precision_iteration, importance=None, exclusive_variance=None):
         a = _per_pixel("precision_sampler", precision_sampler)
         b = _per_pixel("precision_iteration", precision_iteration, a.shape)
         q = np.ones_like(a) if importance is None else _per_pixel("importance", importance, a.shape)
-        self.covered = (a > 0) | (b > 0)
+        d = np.zeros_like(a) if exclusive_variance is None else _per_pixel("exclusive_variance", exclusive_variance,
+                                                                          a.shape)
+        self.covered = (a > 0) | (b > 0) | (d > 0)
         self.a, self.b, self.q = a, b, np.where(self.covered, q, 0.0)
+        self.d = np.where(self.covered, d, 0.0)
         self.pixel_count = a.shape[0]
         self.technique_count = self.pixel_count + 1
 
@@ -64,12 +78,19 @@ class PixelVarianceModel:
         return counts[:-1], float(counts[-1])
 
     def pixel_variances(self, counts) -> np.ndarray:
-        """``1 / (n_p a_p + M b_p)`` per pixel (0 for uncovered pixels, inf where no sample reaches)."""
+        """``d_p / n_p + 1 / (n_p a_p + M b_p)`` per pixel (0 uncovered, inf where a needed sample is missing)."""
         n, m = self._split(counts)
+        return np.where(self.covered, self._exclusive(n) + self._shared(n, m), 0.0)
+
+    def _shared(self, n: np.ndarray, m: float) -> np.ndarray:
         precision = n * self.a + m * self.b
-        with np.errstate(divide="ignore"):
-            inverse = np.where(precision > 0, 1.0 / np.where(precision > 0, precision, 1.0), np.inf)
-        return np.where(self.covered, inverse, 0.0)
+        shared_part = (self.a > 0) | (self.b > 0)
+        inverse = np.where(precision > 0, 1.0 / np.where(precision > 0, precision, 1.0), np.inf)
+        return np.where(shared_part, inverse, 0.0)
+
+    def _exclusive(self, n: np.ndarray) -> np.ndarray:
+        return np.where(self.d > 0, self.d / np.where(n > 0, n, 1.0), 0.0) + np.where((self.d > 0) & (n <= 0),
+                                                                                      np.inf, 0.0)
 
     def value(self, counts) -> float:
         """``V(n, M)`` (eq. (C.2))."""
@@ -77,13 +98,15 @@ class PixelVarianceModel:
         return float(np.sum(terms[self.q > 0]))
 
     def value_and_gradient(self, counts) -> tuple[float, np.ndarray]:
-        """``V`` and ``dV/dn_p = -q_p a_p / D_p^2``, ``dV/dM = -sum_p q_p b_p / D_p^2``."""
-        variance = self.pixel_variances(counts)
-        value = float(np.sum((self.q * variance)[self.q > 0]))
+        """``V``, ``dV/dn_p = -q_p (d_p / n_p^2 + a_p / D_p^2)``, ``dV/dM = -sum_p q_p b_p / D_p^2``."""
+        value = self.value(counts)
         if not np.isfinite(value):
             return float("inf"), np.full(self.technique_count, np.nan)
-        squared = self.q * variance * variance
-        return value, np.append(-squared * self.a, -float(np.sum(squared * self.b)))
+        n, m = self._split(counts)
+        shared = self._shared(n, m)
+        squared = self.q * shared * shared
+        exclusive = np.where(self.d > 0, self.q * self.d / np.where(n > 0, n, 1.0) ** 2, 0.0)
+        return value, np.append(-squared * self.a - exclusive, -float(np.sum(squared * self.b)))
 
 
 @dataclass(frozen=True)
@@ -103,13 +126,19 @@ class PixelAllocation:
 def water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: float, cost_sampler: float) -> np.ndarray:
     """The optimal ``n_p`` for a fixed ``M`` and ``c_b sum n_p = sampler_budget`` (eq. (C.3)).
 
-    Exact: the breakpoints ``mu_p = M b_p / sqrt(q_p a_p)`` where pixel ``p`` starts to get
-    samples are sorted, and ``mu`` is solved on the linear piece that spends the budget.
+    Without exclusive variance it is exact: the breakpoints ``mu_p = M b_p / sqrt(q_p a_p)``
+    where pixel ``p`` starts to get samples are sorted, and ``mu`` is solved on the linear
+    piece that spends the budget. With it, :func:`_kkt_counts` solves every pixel's KKT
+    condition for the multiplier that spends the budget.
     """
     total = sampler_budget / cost_sampler
     n = np.zeros(model.pixel_count)
-    useful = (model.a > 0) & (model.q > 0)
+    useful = ((model.a > 0) | (model.d > 0)) & (model.q > 0)
     if total <= 0 or not useful.any():
+        return n
+    if np.any(model.d[useful] > 0):
+        a, b, q, d = (np.ascontiguousarray(x[useful]) for x in (model.a, model.b, model.q, model.d))
+        n[useful] = _kkt_counts(a, iterations * b, q, d, total)
         return n
     a, b, q = model.a[useful], model.b[useful], model.q[useful]
     slope = np.sqrt(q / a)
@@ -128,15 +157,102 @@ def water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: flo
     return n
 
 
+@jit
+def _pixel_count(a, m, q, d, multiplier):
+    """Root ``n >= 0`` of ``g(n) = q (d / n^2 + a / (n a + m)^2) = multiplier`` and ``dn / d multiplier``.
+
+    ``g`` is decreasing and convex, so Newton steps from a point below the root rise
+    monotonically to it; the start is the larger of the roots of either term alone. Where even
+    ``n = 0`` is too many the count is 0 (and so is its derivative).
+    """
+    if d <= 0.0:
+        if a <= 0.0:
+            return 0.0, 0.0
+        n = math.sqrt(q / (a * multiplier)) - m / a
+        if n <= 0.0:
+            return 0.0, 0.0
+        return n, -0.5 * (n + m / a) / multiplier
+    n = math.sqrt(q * d / multiplier)
+    if a > 0.0:
+        n = max(n, math.sqrt(q / (a * multiplier)) - m / a)
+    slope = -1.0
+    for _ in range(100):
+        s = n * a + m
+        shared, shared_slope = (a / (s * s), a * a / (s * s * s)) if a > 0.0 else (0.0, 0.0)
+        g = q * (d / (n * n) + shared) - multiplier
+        slope = -2.0 * q * (d / (n * n * n) + shared_slope)
+        step = -g / slope
+        n += step
+        if step <= 1e-14 * n:
+            break
+    return n, 1.0 / slope
+
+
+@jit
+def _counts_at(a, m, q, d, multiplier, n):
+    """Every pixel's :func:`_pixel_count` at ``multiplier`` into ``n``; their sum and its derivative."""
+    total, derivative = 0.0, 0.0
+    for p in range(a.shape[0]):
+        n[p], slope = _pixel_count(a[p], m[p], q[p], d[p], multiplier)
+        total += n[p]
+        derivative += slope
+    return total, derivative
+
+
+@jit
+def _kkt_counts(a, m, q, d, total):
+    """Counts that meet every pixel's KKT condition and sum to ``total`` (``m = M b``).
+
+    The sum of the counts falls monotonically with the multiplier ``L``: a bracket (from an
+    upper bound of every count, widened by factors of 4), then Newton steps on ``log L`` kept inside the bracket (bisection where a step leaves
+    it).
+    """
+    n = np.zeros(a.shape[0])
+    # n_p <= sqrt(q_p (d_p + 1 / a_p) / L): at the L where those bounds sum to total, the counts are short
+    bound = 0.0
+    for p in range(a.shape[0]):
+        bound += math.sqrt(q[p] * (d[p] + (1.0 / a[p] if a[p] > 0.0 else 0.0)))
+    high = (bound / total) ** 2
+    low = 0.5 * high
+    while _counts_at(a, m, q, d, low, n)[0] < total:
+        low *= 0.25
+    while _counts_at(a, m, q, d, high, n)[0] > total:
+        high *= 4.0
+    multiplier = math.sqrt(low * high)
+    for _ in range(200):
+        found, derivative = _counts_at(a, m, q, d, multiplier, n)
+        error = found - total
+        if abs(error) <= 1e-12 * total:
+            break
+        if error > 0.0:
+            low = multiplier
+        else:
+            high = multiplier
+        step = -error / (derivative * multiplier) if derivative < 0.0 else 0.0
+        proposal = multiplier * math.exp(max(-50.0, min(50.0, step)))
+        multiplier = proposal if low < proposal < high else math.sqrt(low * high)
+        if high <= low * (1.0 + 1e-15):
+            break
+    found = _counts_at(a, m, q, d, multiplier, n)[0]
+    for p in range(a.shape[0]):
+        n[p] *= total / found  # remove the last drift
+    return n
+
+
 def solve_pixels(model: PixelVarianceModel, cost_sampler: float, cost_iteration: float, budget: float,
-                 tolerance: float = 1e-9) -> PixelAllocation:
-    """Exact minimiser of :class:`PixelVarianceModel` under ``c_b sum n + c_r M = C`` (eq. (C.3)-(C.4))."""
+                 tolerance: float = 1e-7) -> PixelAllocation:
+    """Minimiser of :class:`PixelVarianceModel` under ``c_b sum n + c_r M = C`` (eq. (C.3)-(C.4)).
+
+    ``tolerance`` is the search's resolution in ``M``, relative to ``C / c_r``.
+    """
     for name, value in (("cost_sampler", cost_sampler), ("cost_iteration", cost_iteration), ("budget", budget)):
         if not (np.isfinite(value) and value > 0):
             raise ValueError(f"{name}: expected a finite positive number, got {value!r}")
     if not model.covered.any():
         raise ValueError("solve_pixels: no pixel has a variance estimate from either technique")
     most = budget / cost_iteration
+    if np.any(model.d > 0):
+        most *= 1.0 - 1e-9  # pixels with exclusive variance need some samples
 
     def objective(iterations: float) -> float:
         n = water_fill(model, iterations, budget - cost_iteration * iterations, cost_sampler)

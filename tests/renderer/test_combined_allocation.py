@@ -17,7 +17,7 @@ from misseries.allocation.pixels import (
 seeds = st.integers(0, 2**32 - 1)
 
 
-def random_model(seed, pixels, zeros=False):
+def random_model(seed, pixels, zeros=False, exclusive=False):
     rng = np.random.default_rng(seed)
     a = rng.lognormal(0.0, 1.5, pixels)
     b = rng.lognormal(0.0, 1.5, pixels)
@@ -26,7 +26,10 @@ def random_model(seed, pixels, zeros=False):
         b[(rng.random(pixels) < 0.3) & (a > 0)] = 0.0
     q = rng.uniform(0.1, 2.0, pixels)
     costs = rng.uniform(0.1, 3.0, 2)
-    return PixelVarianceModel(a, b, q), costs
+    d = None
+    if exclusive:  # BDPT's specular class at about half the pixels, some of them without a shared part
+        d = rng.lognormal(0.0, 1.5, pixels) * (rng.random(pixels) < 0.5)
+    return PixelVarianceModel(a, b, q, d), costs
 
 
 def problem_of(model, costs, budget):
@@ -34,9 +37,9 @@ def problem_of(model, costs, budget):
 
 
 @settings(max_examples=40)
-@given(seed=seeds, pixels=st.integers(1, 40), zeros=st.booleans())
-def test_exact_solution_satisfies_kkt_and_spends_the_budget(seed, pixels, zeros):
-    model, costs = random_model(seed, pixels, zeros)
+@given(seed=seeds, pixels=st.integers(1, 40), zeros=st.booleans(), exclusive=st.booleans())
+def test_exact_solution_satisfies_kkt_and_spends_the_budget(seed, pixels, zeros, exclusive):
+    model, costs = random_model(seed, pixels, zeros, exclusive)
     budget = 100.0
     found = solve_pixels(model, costs[0], costs[1], budget)
     spent = costs[0] * found.sampler_counts.sum() + costs[1] * found.iterations
@@ -57,9 +60,10 @@ def test_no_worse_than_a_grid_over_the_simplex(seed, pixels):
     assert found.variance <= grid.variance * (1 + 1e-9)
 
 
+@pytest.mark.parametrize("exclusive", [False, True], ids=["shared", "with-exclusive"])
 @pytest.mark.parametrize("method", ["projected-gradient", "slsqp", "mma"])
-def test_generic_solvers_agree_with_the_exact_one(method):
-    model, costs = random_model(7, 12)
+def test_generic_solvers_agree_with_the_exact_one(method, exclusive):
+    model, costs = random_model(7, 12, exclusive=exclusive)
     budget = 50.0
     exact = solve_pixels(model, costs[0], costs[1], budget)
     generic = solve(problem_of(model, costs, budget), method, max_evaluations=20000)
@@ -85,8 +89,9 @@ def test_pixels_the_iteration_serves_well_get_no_samples():
     assert found.sampler_counts[0] > 0 and found.iterations > 0
 
 
-def test_gradient_matches_finite_differences():
-    model, _ = random_model(3, 6)
+@pytest.mark.parametrize("exclusive", [False, True], ids=["shared", "with-exclusive"])
+def test_gradient_matches_finite_differences(exclusive):
+    model, _ = random_model(3, 6, exclusive=exclusive)
     counts = np.random.default_rng(1).uniform(0.5, 3.0, 7)
     value, gradient = model.value_and_gradient(counts)
     step = 1e-6
@@ -94,7 +99,24 @@ def test_gradient_matches_finite_differences():
         e = np.zeros(7)
         e[i] = step
         numeric = (model.value(counts + e) - model.value(counts - e)) / (2 * step)
-        assert gradient[i] == pytest.approx(numeric, rel=1e-5)
+        # central differences lose about eps * V / step of absolute precision
+        assert gradient[i] == pytest.approx(numeric, rel=1e-5, abs=1e-9 * value / step)
+
+
+def test_exclusive_variance_gets_a_pixel_samples_the_iteration_cannot_replace():
+    """A pixel whose error is the sampler's own part (a caustic) gets samples however good the iteration is.
+
+    Without the exclusive term the pixel gets none (the iteration is far more precise at its
+    shared part); with it, its count is where its marginal gain matches the others'.
+    """
+    a, b, q = [1.0, 1.0], [1e-6, 1e3], [1.0, 1.0]
+    blind = solve_pixels(PixelVarianceModel(a, b, q), 1.0, 1.0, 100.0)
+    seeing = solve_pixels(PixelVarianceModel(a, b, q, [0.0, 4.0]), 1.0, 1.0, 100.0)
+    assert blind.sampler_counts[1] == 0.0
+    assert seeing.sampler_counts[1] > 1.0
+    n, m = seeing.sampler_counts, seeing.iterations
+    marginal = [1.0 / (n[0] + m * 1e-6) ** 2, 4.0 / n[1] ** 2 + 1.0 / (n[1] + m * 1e3) ** 2]
+    assert marginal[0] == pytest.approx(marginal[1], rel=1e-6)
 
 
 def test_uncovered_pixels_leave_the_objective_and_unreached_ones_make_it_infinite():
