@@ -1,16 +1,24 @@
-"""Bounding volume hierarchy over triangles: binned SAH build and three traversals.
+"""Bounding volume hierarchy over triangles: binned SAH build, four-wide nodes, three traversals.
 
 Build (Wald 2007, "On fast construction of SAH-based BVHs"): a node's triangles are
 binned by centroid into ``N_BINS`` slabs along each axis; the split minimising the surface
 area heuristic ``C = C_trav + sum_side A_side / A_node * n_side`` wins, unless keeping a
-leaf is cheaper. Nodes are stored flat: children of a node are allocated as a pair, so an
-interior node stores only its first child ``child`` (the second is ``child + 1``); a leaf
-stores the first of its ``count`` triangles in BVH order. Triangles are re-stored in that
-order as ``(v0, e1 = v1 - v0, e2 = v2 - v0)`` for the Moller-Trumbore test, and
-``tri_index`` maps back to the mesh's triangle index.
+leaf is cheaper. The binary tree is then collapsed into a four-wide one (each wide node
+holds up to four binary subtrees, as in Embree's BVH4): a ray then visits about half as
+many nodes, and the four box tests of a node are independent work the processor overlaps
+instead of one long chain of dependent loads and comparisons per binary node.
 
-Traversals take a scratch ``stack`` (int32, length >= ``STACK_SIZE``) so a caller can
-allocate it once per pixel instead of once per ray:
+Layout. A wide node is one row of ``nodes`` [N, 24]: the boxes of its four children as
+``min x, min y, min z, max x, max y, max z``, four lanes each, and one row of ``children``
+[N, 4] with a reference per lane: a node index (>= 0), or for a leaf ``~(first << 4 |
+count)`` with ``first`` the first of its ``count`` triangles in BVH order. Unused lanes
+have the box [+inf, +inf], which no ray enters. Triangles are re-stored in BVH order as
+rows ``(v0, e1 = v1 - v0, e2 = v2 - v0)`` of ``tri_vertex`` for the Moller-Trumbore test,
+and ``tri_index`` maps back to the mesh's triangle index.
+
+Traversals take a scratch ``stack`` from :func:`new_stack` (``STACK_SIZE`` pairs of child
+reference and entry distance) so a caller can allocate it once per pixel instead of once
+per ray:
 
 * :func:`closest_hit` -- first hit on (t_min, t_max): ``(tri, t, b1, b2)``, tri = -1 if none;
 * :func:`any_hit` -- whether anything blocks the open segment (shadow rays);
@@ -23,24 +31,22 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .jit import jit, jit_noalloc
+from .jit import jit, jit_inline, jit_noalloc
 
 N_BINS = 16
-MAX_LEAF_SIZE = 8
-STACK_SIZE = 128
+MAX_LEAF_SIZE = 8  # below 2**_COUNT_BITS
+STACK_SIZE = 256
+_COUNT_BITS = 4  # a leaf reference holds its triangle count in the low bits
+_COUNT_MASK = (1 << _COUNT_BITS) - 1
 _C_TRAVERSAL = 1.0  # cost of one node visit, in units of a triangle test
 
 
 class BVH(NamedTuple):
-    """Flattened BVH (see the module docstring for the layout)."""
+    """Four-wide BVH (see the module docstring for the layout)."""
 
-    node_min: np.ndarray  # [N, 3] float64 box corners
-    node_max: np.ndarray  # [N, 3]
-    node_child: np.ndarray  # [N] int32: first child (interior) or first triangle (leaf)
-    node_count: np.ndarray  # [N] int32: 0 for interior nodes, else the leaf's triangle count
-    tri_v0: np.ndarray  # [T, 3] float64 in BVH order
-    tri_e1: np.ndarray  # [T, 3]
-    tri_e2: np.ndarray  # [T, 3]
+    nodes: np.ndarray  # [N, 24] float64 child boxes: min x, y, z then max x, y, z, four lanes each
+    children: np.ndarray  # [N, 4] int64 child references: node index (>= 0) or ~(first << 4 | count)
+    tri_vertex: np.ndarray  # [T, 9] float64 in BVH order: v0 (0-2), e1 = v1 - v0 (3-5), e2 = v2 - v0 (6-8)
     tri_index: np.ndarray  # [T] int32 mesh triangle index of BVH slot i
 
 
@@ -54,7 +60,9 @@ def build_bvh(positions: np.ndarray, triangles: np.ndarray) -> BVH:
         raise ValueError(f"triangles: expected a non-empty array of shape [T, 3], got {triangles.shape}")
     if triangles.min() < 0 or triangles.max() >= len(positions):
         raise ValueError("triangles: vertex index out of range of positions")
-    return BVH(*_build(positions, triangles))
+    node_min, node_max, node_child, node_count, tri_vertex, order = _build(positions, triangles)
+    nodes, children = _collapse(node_min, node_max, node_child, node_count)
+    return BVH(nodes, children, tri_vertex, order)
 
 
 @jit
@@ -180,17 +188,72 @@ def _build(positions, triangles):
         work_node[top], work_start[top], work_end[top] = left + 1, mid, end
         top += 1
         work_node[top], work_start[top], work_end[top] = left, start, mid
-    tri_v0 = np.empty((n_tris, 3))
-    tri_e1 = np.empty((n_tris, 3))
-    tri_e2 = np.empty((n_tris, 3))
+    tri_vertex = np.empty((n_tris, 9))
     for j in range(n_tris):
         i = order[j]
         for k in range(3):
-            tri_v0[j, k] = v0[i, k]
-            tri_e1[j, k] = e1[i, k]
-            tri_e2[j, k] = e2[i, k]
+            tri_vertex[j, k] = v0[i, k]
+            tri_vertex[j, 3 + k] = e1[i, k]
+            tri_vertex[j, 6 + k] = e2[i, k]
     return (node_min[:n_nodes].copy(), node_max[:n_nodes].copy(), node_child[:n_nodes].copy(),
-            node_count[:n_nodes].copy(), tri_v0, tri_e1, tri_e2, order)
+            node_count[:n_nodes].copy(), tri_vertex, order)
+
+
+@jit
+def _collapse(node_min, node_max, node_child, node_count):
+    """The four-wide BVH of a binary one: each wide node takes up to four binary subtrees.
+
+    Starting from a binary node's two children, the interior child of largest surface
+    area is replaced by its own two children until there are four or only leaves. Unused
+    lanes get the empty box [+inf, +inf], which every ray misses.
+    """
+    n_binary = node_count.shape[0]
+    nodes = np.empty((n_binary, 24))
+    children = np.empty((n_binary, 4), dtype=np.int64)
+    work_binary = np.empty(n_binary, dtype=np.int64)
+    work_wide = np.empty(n_binary, dtype=np.int64)
+    lanes = np.empty(4, dtype=np.int64)
+    n_wide, top = 1, 0
+    work_binary[0], work_wide[0] = 0, 0
+    while top >= 0:
+        node, wide = work_binary[top], work_wide[top]
+        top -= 1
+        if node_count[node] > 0:  # a root that is a leaf: one lane
+            lanes[0], n_lanes = node, 1
+        else:
+            lanes[0], lanes[1], n_lanes = node_child[node], node_child[node] + 1, 2
+        while n_lanes < 4:
+            widest, widest_area = -1, -1.0
+            for lane in range(n_lanes):
+                c = lanes[lane]
+                if node_count[c] == 0:
+                    area = _half_area(node_min[c, 0], node_min[c, 1], node_min[c, 2],
+                                      node_max[c, 0], node_max[c, 1], node_max[c, 2])
+                    if area > widest_area:
+                        widest, widest_area = lane, area
+            if widest < 0:
+                break
+            c = lanes[widest]
+            lanes[widest], lanes[n_lanes] = node_child[c], node_child[c] + 1
+            n_lanes += 1
+        for lane in range(4):
+            if lane >= n_lanes:
+                for k in range(6):
+                    nodes[wide, 4 * k + lane] = np.inf
+                children[wide, lane] = ~0
+                continue
+            c = lanes[lane]
+            for k in range(3):
+                nodes[wide, 4 * k + lane] = node_min[c, k]
+                nodes[wide, 12 + 4 * k + lane] = node_max[c, k]
+            if node_count[c] > 0:
+                children[wide, lane] = ~((np.int64(node_child[c]) << _COUNT_BITS) | node_count[c])
+            else:
+                children[wide, lane] = n_wide
+                top += 1
+                work_binary[top], work_wide[top] = c, n_wide
+                n_wide += 1
+    return nodes[:n_wide].copy(), children[:n_wide].copy()
 
 
 @jit_noalloc
@@ -205,27 +268,31 @@ def _bin_of(c, c_min, extent):
     return min(max(b, 0), N_BINS - 1)
 
 
-@jit_noalloc
-def _hit_box(bvh, node, o, inv_d, t_min, t_max):
-    """Entry distance of the ray into the node's box, or inf when it misses (slab test)."""
-    t0, t1 = t_min, t_max
-    for k in range(3):
-        ta = (bvh.node_min[node, k] - o[k]) * inv_d[k]
-        tb = (bvh.node_max[node, k] - o[k]) * inv_d[k]
-        if ta > tb:
-            ta, tb = tb, ta
-        t0 = max(t0, ta)
-        t1 = min(t1, tb)
-        if t0 > t1:
-            return np.inf
-    return t0
+@jit_inline
+def _lane_entry(box, lane, o, inv_d, t_min, t_max):
+    """Entry distance of the ray into child box ``lane`` of a wide node, inf on a miss.
+
+    The slab test is branch-free (all three slabs before one comparison): with incoherent
+    rays an early exit per axis is a branch the processor mispredicts, and the four lanes
+    of a node are then four independent chains of arithmetic the processor overlaps.
+    """
+    ax = (box[lane] - o[0]) * inv_d[0]
+    bx = (box[12 + lane] - o[0]) * inv_d[0]
+    ay = (box[4 + lane] - o[1]) * inv_d[1]
+    by = (box[16 + lane] - o[1]) * inv_d[1]
+    az = (box[8 + lane] - o[2]) * inv_d[2]
+    bz = (box[20 + lane] - o[2]) * inv_d[2]
+    t0 = max(max(t_min, min(ax, bx)), max(min(ay, by), min(az, bz)))
+    t1 = min(min(t_max, max(ax, bx)), min(max(ay, by), max(az, bz)))
+    return t0 if t0 <= t1 else np.inf
 
 
-@jit_noalloc
-def _hit_triangle(bvh, j, o, d, t_min, t_max):
+@jit_inline
+def _hit_triangle(tris, j, o, d, t_min, t_max):
     """Moller-Trumbore test of BVH slot ``j``: ``(t, b1, b2)`` with t = inf on a miss."""
-    e1x, e1y, e1z = bvh.tri_e1[j, 0], bvh.tri_e1[j, 1], bvh.tri_e1[j, 2]
-    e2x, e2y, e2z = bvh.tri_e2[j, 0], bvh.tri_e2[j, 1], bvh.tri_e2[j, 2]
+    tri = tris[j]
+    e1x, e1y, e1z = tri[3], tri[4], tri[5]
+    e2x, e2y, e2z = tri[6], tri[7], tri[8]
     px = d[1] * e2z - d[2] * e2y
     py = d[2] * e2x - d[0] * e2z
     pz = d[0] * e2y - d[1] * e2x
@@ -233,7 +300,7 @@ def _hit_triangle(bvh, j, o, d, t_min, t_max):
     if det == 0.0:
         return np.inf, 0.0, 0.0
     inv_det = 1.0 / det
-    sx, sy, sz = o[0] - bvh.tri_v0[j, 0], o[1] - bvh.tri_v0[j, 1], o[2] - bvh.tri_v0[j, 2]
+    sx, sy, sz = o[0] - tri[0], o[1] - tri[1], o[2] - tri[2]
     b1 = (sx * px + sy * py + sz * pz) * inv_det
     if b1 < 0.0 or b1 > 1.0:
         return np.inf, 0.0, 0.0
@@ -249,9 +316,41 @@ def _hit_triangle(bvh, j, o, d, t_min, t_max):
     return t, b1, b2
 
 
-@jit_noalloc
+@jit_inline
 def _inverse(d):
     return (1.0 / d[0], 1.0 / d[1], 1.0 / d[2])
+
+
+@jit_inline
+def _leaf_range(ref):
+    """First BVH slot and triangle count of the leaf reference ``ref`` (< 0)."""
+    code = ~ref
+    return code >> _COUNT_BITS, code & _COUNT_MASK
+
+
+@jit_inline
+def _ordered(ta, ra, tb, rb):
+    """The two (distance, reference) pairs in increasing distance."""
+    if tb < ta:
+        return tb, rb, ta, ra
+    return ta, ra, tb, rb
+
+
+@jit_inline
+def _push_if(stack, top, ref, t):
+    """Write (ref, t) on top of the stack; keep it (size + 1) only when t is finite."""
+    stack[2 * top] = ref
+    stack[2 * top + 1] = t
+    return top + 1 if t != np.inf else top
+
+
+@jit_inline
+def _push_entered(stack, top, box, refs, o, inv_d, t_min, t_max):
+    """Push every child of a wide node whose box the ray enters; the new stack size."""
+    top = _push_if(stack, top, refs[3], _lane_entry(box, 3, o, inv_d, t_min, t_max))
+    top = _push_if(stack, top, refs[2], _lane_entry(box, 2, o, inv_d, t_min, t_max))
+    top = _push_if(stack, top, refs[1], _lane_entry(box, 1, o, inv_d, t_min, t_max))
+    return _push_if(stack, top, refs[0], _lane_entry(box, 0, o, inv_d, t_min, t_max))
 
 
 @jit_noalloc
@@ -259,41 +358,48 @@ def closest_hit(bvh, o, d, t_min, t_max, stack):
     """First hit of the ray ``o + t d`` with t in (t_min, t_max): ``(tri, t, b1, b2)``.
 
     ``tri`` is the mesh triangle index, -1 when nothing is hit (then t = inf).
+    Front to back: the children a ray enters are sorted by entry distance, the nearest
+    is visited at once and the others are pushed with their distance; a popped entry
+    farther than the nearest hit found since is skipped.
     """
+    nodes, children, tris = bvh.nodes, bvh.children, bvh.tri_vertex
     inv_d = _inverse(d)
     best_t, best_j, best_b1, best_b2 = t_max, -1, 0.0, 0.0
-    if _hit_box(bvh, 0, o, inv_d, t_min, best_t) == np.inf:
-        return -1, np.inf, 0.0, 0.0
-    top = 0
-    stack[0] = 0
-    while top >= 0:
-        node = stack[top]
-        top -= 1
-        count = bvh.node_count[node]
-        if count > 0:
-            first = bvh.node_child[node]
+    ref = 0
+    top = 0  # number of (reference, distance) pairs on the stack
+    while True:
+        if ref >= 0:
+            box, refs = nodes[ref], children[ref]
+            t0, r0 = _lane_entry(box, 0, o, inv_d, t_min, best_t), refs[0]
+            t1, r1 = _lane_entry(box, 1, o, inv_d, t_min, best_t), refs[1]
+            t2, r2 = _lane_entry(box, 2, o, inv_d, t_min, best_t), refs[2]
+            t3, r3 = _lane_entry(box, 3, o, inv_d, t_min, best_t), refs[3]
+            # sorting network: afterwards t0 <= t1 <= t2 <= t3, misses (inf) last
+            t0, r0, t1, r1 = _ordered(t0, r0, t1, r1)
+            t2, r2, t3, r3 = _ordered(t2, r2, t3, r3)
+            t0, r0, t2, r2 = _ordered(t0, r0, t2, r2)
+            t1, r1, t3, r3 = _ordered(t1, r1, t3, r3)
+            t1, r1, t2, r2 = _ordered(t1, r1, t2, r2)
+            if t0 != np.inf:
+                top = _push_if(stack, top, r3, t3)
+                top = _push_if(stack, top, r2, t2)
+                top = _push_if(stack, top, r1, t1)
+                ref = r0
+                continue
+        else:
+            first, count = _leaf_range(ref)
             for j in range(first, first + count):
-                t, b1, b2 = _hit_triangle(bvh, j, o, d, t_min, best_t)
+                t, b1, b2 = _hit_triangle(tris, j, o, d, t_min, best_t)
                 if t < best_t:
                     best_t, best_j, best_b1, best_b2 = t, j, b1, b2
-            continue
-        left = bvh.node_child[node]
-        t_left = _hit_box(bvh, left, o, inv_d, t_min, best_t)
-        t_right = _hit_box(bvh, left + 1, o, inv_d, t_min, best_t)
-        # push the farther child first so the nearer one is visited next
-        if t_left <= t_right:
-            if t_right != np.inf:
-                top += 1
-                stack[top] = left + 1
-            if t_left != np.inf:
-                top += 1
-                stack[top] = left
-        else:
-            if t_left != np.inf:
-                top += 1
-                stack[top] = left
-            top += 1
-            stack[top] = left + 1
+        # pop the nearest pending entry that can still hold a nearer hit
+        pending = False
+        while top > 0 and not pending:
+            top -= 1
+            pending = stack[2 * top + 1] < best_t
+        if not pending:
+            break
+        ref = int(stack[2 * top])
     if best_j < 0:
         return -1, np.inf, 0.0, 0.0
     return bvh.tri_index[best_j], best_t, best_b1, best_b2
@@ -302,30 +408,22 @@ def closest_hit(bvh, o, d, t_min, t_max, stack):
 @jit_noalloc
 def any_hit(bvh, o, d, t_min, t_max, stack):
     """True when some triangle is hit at a t in (t_min, t_max) (shadow rays)."""
+    nodes, children, tris = bvh.nodes, bvh.children, bvh.tri_vertex
     inv_d = _inverse(d)
-    if _hit_box(bvh, 0, o, inv_d, t_min, t_max) == np.inf:
-        return False
-    top = 0
-    stack[0] = 0
-    while top >= 0:
-        node = stack[top]
-        top -= 1
-        count = bvh.node_count[node]
-        if count > 0:
-            first = bvh.node_child[node]
+    ref, top = 0, 0
+    while True:
+        if ref >= 0:
+            top = _push_entered(stack, top, nodes[ref], children[ref], o, inv_d, t_min, t_max)
+        else:
+            first, count = _leaf_range(ref)
             for j in range(first, first + count):
-                t, _, _ = _hit_triangle(bvh, j, o, d, t_min, t_max)
+                t, _, _ = _hit_triangle(tris, j, o, d, t_min, t_max)
                 if t < t_max:
                     return True
-            continue
-        left = bvh.node_child[node]
-        if _hit_box(bvh, left, o, inv_d, t_min, t_max) != np.inf:
-            top += 1
-            stack[top] = left
-        if _hit_box(bvh, left + 1, o, inv_d, t_min, t_max) != np.inf:
-            top += 1
-            stack[top] = left + 1
-    return False
+        if top == 0:
+            return False
+        top -= 1
+        ref = int(stack[2 * top])
 
 
 @jit_noalloc
@@ -336,21 +434,18 @@ def all_hits(bvh, o, d, t_min, t_max, stack, out_t, out_tri, out_b1, out_b2):
     of hits found. When that number exceeds the capacity the stored hits are not the
     nearest ones: call again with larger arrays.
     """
+    nodes, children, tris = bvh.nodes, bvh.children, bvh.tri_vertex
     capacity = out_t.shape[0]
     inv_d = _inverse(d)
     n_found = 0
-    if _hit_box(bvh, 0, o, inv_d, t_min, t_max) == np.inf:
-        return 0
-    top = 0
-    stack[0] = 0
-    while top >= 0:
-        node = stack[top]
-        top -= 1
-        count = bvh.node_count[node]
-        if count > 0:
-            first = bvh.node_child[node]
+    ref, top = 0, 0
+    while True:
+        if ref >= 0:
+            top = _push_entered(stack, top, nodes[ref], children[ref], o, inv_d, t_min, t_max)
+        else:
+            first, count = _leaf_range(ref)
             for j in range(first, first + count):
-                t, b1, b2 = _hit_triangle(bvh, j, o, d, t_min, t_max)
+                t, b1, b2 = _hit_triangle(tris, j, o, d, t_min, t_max)
                 if t < t_max:
                     if n_found < capacity:
                         out_t[n_found] = t
@@ -358,14 +453,10 @@ def all_hits(bvh, o, d, t_min, t_max, stack, out_t, out_tri, out_b1, out_b2):
                         out_b1[n_found] = b1
                         out_b2[n_found] = b2
                     n_found += 1
-            continue
-        left = bvh.node_child[node]
-        if _hit_box(bvh, left, o, inv_d, t_min, t_max) != np.inf:
-            top += 1
-            stack[top] = left
-        if _hit_box(bvh, left + 1, o, inv_d, t_min, t_max) != np.inf:
-            top += 1
-            stack[top] = left + 1
+        if top == 0:
+            break
+        top -= 1
+        ref = int(stack[2 * top])
     n_stored = min(n_found, capacity)
     for a in range(1, n_stored):  # insertion sort: lines cross few triangles
         t, tri, b1, b2 = out_t[a], out_tri[a], out_b1[a], out_b2[a]
@@ -379,5 +470,5 @@ def all_hits(bvh, o, d, t_min, t_max, stack, out_t, out_tri, out_b1, out_b2):
 
 @jit
 def new_stack():
-    """A traversal stack for one thread."""
-    return np.empty(STACK_SIZE, dtype=np.int32)
+    """A traversal stack for one thread: ``STACK_SIZE`` (node, entry distance) pairs."""
+    return np.empty(2 * STACK_SIZE)

@@ -14,6 +14,13 @@ serialised the threads. Kernels that allocate no array and return none only borr
 arrays their caller holds, so they need no counting: the hot kernels (traversal, BSDFs,
 lights, camera, film, path) use ``jit_noalloc``. A function that allocates must use
 ``jit`` (numba refuses ``np.empty`` without NRT at compile time).
+
+``jit_inline`` is ``jit_noalloc`` inlined by numba into each caller. A call between
+kernels passes every array of a tuple argument as its full descriptor (pointer, shape,
+strides, ...): a call taking the whole scene copies about 180 machine words, about
+50 ns, which is more than the work of a light sample. Kernels that take the scene and
+run at every path vertex, and the small steps of the BVH traversal, are inlined; the
+price is compile time at each caller, so the decorator stays on a few hot kernels.
 """
 
 from __future__ import annotations
@@ -31,6 +38,11 @@ def jit(function):
 def jit_noalloc(function):
     """Compile ``function`` like :func:`jit` without reference counting (it must not allocate)."""
     return njit(_nrt=False, **_OPTIONS)(function)
+
+
+def jit_inline(function):
+    """Compile ``function`` like :func:`jit_noalloc`, inlined into every caller by numba."""
+    return njit(_nrt=False, inline="always", **_OPTIONS)(function)
 
 
 def parallel_jit(function):

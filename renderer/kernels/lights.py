@@ -21,7 +21,7 @@ import numpy as np
 from . import geometry, vec
 from .bsdf import cosine_hemisphere
 from .frame import frame_from_normal, to_world
-from .jit import jit_noalloc
+from .jit import jit_inline, jit_noalloc
 
 
 class Lights(NamedTuple):
@@ -54,7 +54,7 @@ def build_lights(positions, triangles, emitter, radiance) -> Lights:
     return Lights(np.ascontiguousarray(emitting, dtype=np.int32), np.ascontiguousarray(cdf), tri_pdf_a, total)
 
 
-@jit_noalloc
+@jit_inline
 def _select(cdf, u):
     lo, hi = 0, cdf.shape[0] - 1
     while lo < hi:
@@ -66,7 +66,7 @@ def _select(cdf, u):
     return lo
 
 
-@jit_noalloc
+@jit_inline
 def emitted(radiance, emitter_index, n_s, w):
     """Radiance leaving an emitter point towards ``w`` (one-sided about ``n_s``)."""
     if emitter_index < 0 or vec.dot(n_s, w) <= 0.0:
@@ -74,7 +74,7 @@ def emitted(radiance, emitter_index, n_s, w):
     return vec.row(radiance, emitter_index)
 
 
-@jit_noalloc
+@jit_inline
 def sample_light_point(scene, u_select, u1, u2):
     """A point on the lights: ``(tri, p, n_g, n_s, pdf_a)``; tri = -1 when the scene has none."""
     lights = scene.lights
@@ -88,7 +88,7 @@ def sample_light_point(scene, u_select, u1, u2):
     return tri, p, n_g, n_s, lights.tri_pdf_a[tri]
 
 
-@jit_noalloc
+@jit_inline
 def light_pdf_a(scene, tri):
     """Area density with which :func:`sample_light_point` picks a point of triangle ``tri``."""
     return scene.lights.tri_pdf_a[tri]

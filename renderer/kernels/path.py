@@ -32,7 +32,7 @@ from .data import KernelScene
 from .film import add_sample
 from .frame import frame_from_normal, to_local, to_world
 from .geometry import offset_origin, surface_point
-from .jit import jit, jit_noalloc, parallel_jit
+from .jit import jit, jit_inline, jit_noalloc, parallel_jit
 from .lights import emitted, light_pdf_a, sample_light_point
 from .rng import sample_key, uniform
 
@@ -95,7 +95,7 @@ def trace_path(scene, key, row, col, stack):
     return total, rays
 
 
-@jit_noalloc
+@jit_inline
 def _next_event(scene, frame, p, n_g, wi, m, key, base, stack):
     """NEE at a surface point: the MIS-weighted direct light and the rays traced (0 or 1)."""
     mesh = scene.mesh

@@ -139,20 +139,42 @@ def test_all_hits_reports_overflow():
     assert n_small == n_full  # the caller learns the size it needs
 
 
-def test_sah_build_is_a_proper_hierarchy():
+def _lanes(bvh, node):
+    """(lower corner, upper corner, reference) of each used lane of a wide node."""
+    box = bvh.nodes[node]
+    for lane in range(4):
+        lo = box[[lane, 4 + lane, 8 + lane]]
+        hi = box[[12 + lane, 16 + lane, 20 + lane]]
+        if np.isfinite(lo).all():
+            yield lo, hi, int(bvh.children[node, lane])
+
+
+def test_sah_build_is_a_proper_four_wide_hierarchy():
     rng = np.random.default_rng(7)
     positions, triangles = soup(rng, 5000, clustered=True)
     bvh = B.build_bvh(positions, triangles)
-    leaf = bvh.node_count > 0
-    assert bvh.node_count[leaf].sum() == 5000
-    assert bvh.node_count.max() <= B.MAX_LEAF_SIZE
-    # every child box lies inside its parent box
-    for node in np.flatnonzero(~leaf):
-        for child in (bvh.node_child[node], bvh.node_child[node] + 1):
-            assert (bvh.node_min[child] >= bvh.node_min[node]).all()
-            assert (bvh.node_max[child] <= bvh.node_max[node]).all()
-    assert len(bvh.node_count) <= 2 * 5000 - 1  # a binary tree over at most 5000 leaves
-    assert bvh.node_count[leaf].mean() > 1.2  # SAH keeps cheap leaves of several triangles
+    corners = positions[triangles[bvh.tri_index]]  # [T, 3, 3] in BVH order
+    covered = np.zeros(5000, dtype=np.int64)
+    leaf_sizes, lane_counts, parents = [], [], np.zeros(len(bvh.nodes), dtype=np.int64)
+    for node in range(len(bvh.nodes)):
+        lanes = list(_lanes(bvh, node))
+        lane_counts.append(len(lanes))
+        for lo, hi, ref in lanes:
+            assert (lo <= hi).all()
+            if ref >= 0:  # interior child: its lanes lie inside this lane's box
+                parents[ref] += 1
+                for child_lo, child_hi, _ in _lanes(bvh, ref):
+                    assert (child_lo >= lo).all() and (child_hi <= hi).all()
+            else:  # leaf: the box holds its triangles
+                first, count = (~ref) >> 4, (~ref) & 15
+                assert 1 <= count <= B.MAX_LEAF_SIZE
+                covered[first:first + count] += 1
+                leaf_sizes.append(count)
+                assert (corners[first:first + count] >= lo).all() and (corners[first:first + count] <= hi).all()
+    assert (covered == 1).all()  # every triangle slot in exactly one leaf
+    assert parents[0] == 0 and (parents[1:] == 1).all()  # a tree: every other node has one parent
+    assert np.mean(lane_counts) > 3.0  # nodes are mostly full
+    assert np.mean(leaf_sizes) > 1.2  # SAH keeps cheap leaves of several triangles
 
 
 def test_bad_meshes_are_rejected_with_a_message():
