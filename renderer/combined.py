@@ -3,18 +3,22 @@
 The seed's section 7, in four steps:
 
 1. **Pilot** (its own seeds, so the weights do not depend on the main run): ``pilot_spp``
-   independent BDPT images of one sample per pixel, and a ray-bundle chain of
-   ``pilot_iterations`` iterations with batch means. They give per pixel the per-sample
-   variance ``var_b`` of BDPT's smooth class, the per-iteration variance ``var_r`` of the ray
-   bundles (iterations are correlated: ``var_r = M x`` the batch-mean variance of the mean),
-   and the costs ``c_b`` (seconds per BDPT pixel sample) and ``c_r`` (seconds per iteration).
+   independent BDPT images on every ``pilot_stride``-th row and column, and the first
+   iterations of the ray-bundle chain, with batch means. They give per pixel the per-sample
+   variances of BDPT's smooth class ``var_b`` and of what its specular class adds
+   ``var_d``, the per-iteration variance ``var_r`` of the ray bundles (iterations are
+   correlated: ``var_r = M x`` the batch-mean variance of the mean), and the costs ``c_b``
+   (seconds per BDPT pixel sample) and ``c_r`` (seconds per iteration). The chain is built
+   once (set-up timed apart) and goes on as the main run's chain.
 2. **Allocation**: per *round* (the cost of one BDPT sample per pixel) the real counts
-   ``n_p`` and ``M`` that minimise ``sum_p q_p / (n_p a_p + M b_p)`` under the round's budget
-   (:func:`misseries.allocation.pixels.solve_pixels`, eq. (C.2)-(C.4)); ``q_p`` aims at the
-   relative MSE. The optimum scales with the budget, so the weights below do not depend on
-   how many rounds the time allows.
+   ``n_p`` and ``M`` that minimise ``sum_p q_p (var_d / n_p + 1 / (n_p a_p + M b_p))`` under the
+   round's budget (:func:`misseries.allocation.pixels.solve_pixels`, eq. (C.2)-(C.4)); ``q_p``
+   aims at the relative MSE. The optimum scales with the budget, so the weights below do not
+   depend on how many rounds the time allows.
 3. **Main run**: rounds until the budget is spent; after ``k`` rounds pixel ``p`` has
-   ``max(min_spp, round(k n_p))`` BDPT samples and the chain ``round(k M)`` iterations.
+   ``max(min_spp, round(k n_p))`` BDPT samples and the chain ``round(k M)`` iterations
+   (``k`` may be a fraction; ``min_spp`` is 1 where the scene has a mirror, so that every pixel
+   has its specular class, else 0).
 4. **Weighted sum**, by ``weights``:
 
    * ``"prefix"`` (default): eq. (C.1), ``I(p) = D_b(p) + w(p) S_b(p) + (1 - w(p)) R(p)`` with
@@ -25,6 +29,9 @@ The seed's section 7, in four steps:
      so the sum is unbiased with respect to the ray bundles' patch-discretized limit.
    * ``"seed"``: the seed's path-level weights (eq. (C.5)) on every BDPT path and ray-bundle
      eye sample, with ``N_1 = n_p`` and ``N_2 = M``. Biased in general (THEORY.md section 3).
+
+   Half of the pilot's BDPT batches only measure; the other half enters the final image at a
+   share fixed by the measuring half (eq. (C.6), :meth:`CombinedRenderer.pilot_share_of`).
 
 :class:`CombinedRenderer` runs it; :func:`render_combined` is the one-call form; the technique
 ``combined`` of :func:`renderer.render.render` (:mod:`renderer.techniques.combined`) drives it.
@@ -45,13 +52,16 @@ from renderer.compare import RELMSE_EPSILON
 from renderer.kernels.combined import KINDS, SEED, SMOOTH, SPECULAR, combined_pass
 from renderer.kernels.data import KernelScene
 from renderer.kernels.rng import mix64
-from renderer.raybundle import BatchMeans, RayBundleIteration
+from renderer.raybundle import DEFAULT_EYE_SPP, BatchMeans, RayBundleIteration
+from renderer.scene.model import BLEND, CONDUCTOR
 
 WEIGHTINGS = ("prefix", "seed")
 OBJECTIVES = ("relative", "absolute")
 SPLAT_BLOCKS = 8
-_PILOT_STREAM, _MAIN_STREAM = 0x51, 0xA7
-_PILOT_BURN_IN = 4  # the pilot chain measures variances only: a short burn-in does
+_PILOT_STREAM, _MAIN_STREAM, _BUNDLE_STREAM = 0x51, 0xA7, 0x3D
+_PILOT_BURN_IN = 2  # iterations before the pilot's batch means: the first ones lack the longer paths
+ROUND_STEP = 0.25  # a timed render advances by quarter rounds, so that its last step overshoots little
+BUNDLE_GAP = 4  # iterations dropped between pilot and main run, so the main images forget the pilot's
 
 
 def _stream(seed: int, stream: int) -> int:
@@ -80,6 +90,17 @@ def masked_pool(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
         if np.all(covered > 0):
             return box_filter(np.where(mask, image, 0.0), radius) / covered
         radius += 1
+
+
+def has_mirror(kernel_scene: KernelScene) -> bool:
+    """Whether some triangle's material has an ideal-mirror lobe (a conductor, alone or in a blend).
+
+    Only then can a path have a specular class: without one it is empty by construction.
+    """
+    mats = kernel_scene.materials
+    used = np.unique(kernel_scene.mesh.material)
+    leaves = np.concatenate([used, mats.children[used][mats.kind[used] == BLEND].ravel()])
+    return bool(np.any(mats.kind[leaves] == CONDUCTOR))
 
 
 def precisions(variance: np.ndarray) -> np.ndarray:
@@ -159,14 +180,18 @@ class Pilot:
     """What the pilot measured: per-pixel variances and means, costs, seconds."""
 
     var_bdpt: np.ndarray  # per-sample variance of BDPT's smooth class, [H, W]
+    var_specular: np.ndarray  # per-sample variance BDPT's specular class adds, var(D + S) - var(S), [H, W]
     var_bundles: np.ndarray  # per-iteration variance of the ray-bundle image, [H, W]
     mean: np.ndarray  # BDPT pilot mean (both classes), [H, W, 3]
-    smooth_batches: np.ndarray  # [B, H, W, 3] one-sample images of the smooth class
+    smooth_batches: np.ndarray  # [B, H, W, 3] one-sample images of the smooth class (the measuring batches)
     specular_batches: np.ndarray  # [B, H, W, 3]
     mask: np.ndarray  # [H, W] the pixels the BDPT pilot sampled
     cost_bdpt: float  # seconds per BDPT pixel sample
     cost_iteration: float  # seconds per ray-bundle iteration
-    seconds: float
+    seconds: float  # the pilot's rendering, set-up excluded
+    setup_seconds: float  # the ray-bundle chain's set-up (patches, eye samples, first shot)
+    reused_image: np.ndarray  # BDPT image (both classes) of the reused batches, unbiased at ``mask``, [H, W, 3]
+    reused_samples: int  # batches in ``reused_image`` (0: nothing to reuse)
 
 
 @dataclass
@@ -187,7 +212,8 @@ class CombinedRenderer:
     Options: ``weights`` ("prefix" or "seed"), ``objective`` ("relative": minimise the
     relative MSE, "absolute": the variance sum), ``pilot_spp`` (BDPT pilot images, 8),
     ``pilot_iterations`` (ray-bundle pilot, 64, batch means of 8), ``min_spp`` (BDPT samples
-    every pixel gets, 1: the specular class needs them), ``bdpt_heuristic`` ("power"),
+    every pixel gets; default 1 where the scene has an ideal mirror, whose specular class only
+    BDPT renders, else 0), ``bdpt_heuristic`` ("power"),
     ``pool_bdpt`` / ``pool_bundles`` (radius in pixels over which pilot variances are pooled,
     3 and 8: ray-bundle errors are smooth and their per-pixel estimates heavy-tailed),
     ``cost_bdpt`` / ``cost_iteration`` (seconds per BDPT pixel sample and per iteration: given
@@ -199,21 +225,24 @@ class CombinedRenderer:
     over the sampled pixels), ``bundle_floor`` (0: a ray-bundle iteration's variance is at
     least this times the pixel's squared mean; a guard for chains whose direct light comes
     from rare directions, which a short pilot misses: docs/combined.md, Limits),
-    and the ray-bundle options ``patches``, ``lines``, ``eye_spp``, ``burn_in``.
+    ``reuse_pilot`` (True: half of the pilot's BDPT batches enter the final image at the share
+    of :meth:`pilot_share_of`, the other half measures), and the ray-bundle options ``patches``, ``lines``, ``eye_spp``, ``burn_in``.
     """
 
     def __init__(self, kernel_scene: KernelScene, seed: int = 0, weights: str = "prefix",
-                 objective: str = "relative", pilot_spp: int = 8, pilot_iterations: int = 64, min_spp: int = 1,
-                 bdpt_heuristic: str = "power", patches: int = 25_000, lines: int = 256, eye_spp: int = 4,
+                 objective: str = "relative", pilot_spp: int = 8, pilot_iterations: int = 64, min_spp: int | None = None,
+                 bdpt_heuristic: str = "power", patches: int = 25_000, lines: int = 256, eye_spp: int = DEFAULT_EYE_SPP,
                  burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 8, cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
-                 pilot_stride: int = 2, bundle_floor: float = 0.0):
+                 pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True):
         if weights not in WEIGHTINGS:
             raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
         if objective not in OBJECTIVES:
             raise ValueError(f"combined: objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+        if min_spp is None:
+            min_spp = 1 if has_mirror(kernel_scene) else 0
         for name, value, low in (("pilot_spp", pilot_spp, 2), ("pilot_iterations", pilot_iterations, 16),
-                                 ("min_spp", min_spp, 1)):
+                                 ("min_spp", min_spp, 0)):
             if isinstance(value, bool) or int(value) != value or value < low:
                 raise ValueError(f"combined: {name} must be an integer >= {low}, got {value!r}")
         self.kernel_scene = kernel_scene
@@ -231,12 +260,14 @@ class CombinedRenderer:
         if not (isinstance(pilot_share, (int, float)) and 0 < pilot_share < 1):
             raise ValueError(f"combined: pilot_share must lie in (0, 1), got {pilot_share!r}")
         self.budget, self.pilot_share = budget, float(pilot_share)
-        self.patches = None  # the pilot's patches, shared with the main chain
         if isinstance(pilot_stride, bool) or int(pilot_stride) != pilot_stride or pilot_stride < 1:
             raise ValueError(f"combined: pilot_stride must be a positive integer, got {pilot_stride!r}")
         if not (isinstance(bundle_floor, (int, float)) and math.isfinite(bundle_floor) and bundle_floor >= 0):
             raise ValueError(f"combined: bundle_floor must be a non-negative number, got {bundle_floor!r}")
         self.pilot_stride, self.bundle_floor = int(pilot_stride), float(bundle_floor)
+        if reuse_pilot not in (True, False):  # 1 / 0 accepted, as the command line's --option gives them
+            raise ValueError(f"combined: reuse_pilot must be true or false (1 or 0), got {reuse_pilot!r}")
+        self.reuse_pilot = bool(reuse_pilot)
         self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in)
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
@@ -269,10 +300,20 @@ class CombinedRenderer:
         return mask
 
     def run_pilot(self) -> Pilot:
-        """Independent BDPT images and a ray-bundle chain on the pilot seeds; variances and costs."""
+        """Independent BDPT images and the ray-bundle chain's first iterations; variances and costs.
+
+        The chain is built here once (its set-up timed apart) and goes on as the main run's
+        chain: the pilot's iterations are its burn-in, and :data:`BUNDLE_GAP` iterations more
+        separate them from the main run's average.
+        """
         seed = _stream(self.seed, _PILOT_STREAM)
-        start = time.perf_counter()
         share = None if self.budget is None else 0.5 * self.pilot_share * self.budget  # seconds per technique
+        start = time.perf_counter()
+        self.bundles = RayBundleIteration(self.kernel_scene, seed=_stream(self.seed, _BUNDLE_STREAM),
+                                          incoming_terms=self.weights == "seed",
+                                          **{**self.bundle_options, "burn_in": _PILOT_BURN_IN})
+        setup_seconds = time.perf_counter() - start
+        start = time.perf_counter()
         mask = self._pilot_mask()
         smooth, specular = [], []
         batches = self.pilot_spp
@@ -288,31 +329,37 @@ class CombinedRenderer:
             if batch == 0 and share is not None:
                 batches = min(self.pilot_spp, max(2, int(share / (time.perf_counter() - start))))
         bdpt_seconds = time.perf_counter() - start
-        smooth, specular = np.array(smooth), np.array(specular)
+        pixel_samples = len(smooth) * int(mask.sum())
+        measuring = len(smooth) - len(smooth) // 2 if self.reuse_pilot and len(smooth) >= 3 else len(smooth)
+        reused = [a + b for a, b in zip(smooth[measuring:], specular[measuring:])]
+        reused_image = np.mean(reused, axis=0) if reused else np.zeros((self.height, self.width, 3))
+        smooth, specular = np.array(smooth[:measuring]), np.array(specular[:measuring])
         var_bdpt = masked_pool(smooth.mean(axis=3).var(axis=0, ddof=1), mask, self.pool_bdpt)
+        var_both = masked_pool((smooth + specular).mean(axis=3).var(axis=0, ddof=1), mask, self.pool_bdpt)
         mean = np.stack([masked_pool(c, mask, self.pool_bdpt) for c in (smooth + specular).mean(axis=0).transpose(2, 0, 1)],
                         axis=2)
-        chain = RayBundleIteration(self.kernel_scene, seed=seed, **{**self.bundle_options, "burn_in": min(
-            self.bundle_options["burn_in"], _PILOT_BURN_IN)})
-        self.patches = chain.patches
+        chain = self.bundles
+        started = time.perf_counter()
         chain.run_burn_in()
         iterations = self.pilot_iterations
+        first = chain.step()  # the pilot's first image, timed to size the pilot
+        timed = time.perf_counter()
         if share is not None:
-            started = time.perf_counter()
-            chain.iterate(1)
-            left = share - (time.perf_counter() - start - bdpt_seconds)
-            iterations = min(self.pilot_iterations, max(16, int(left / (time.perf_counter() - started))))
+            left = share - (timed - started)
+            per_iteration = (timed - started) / chain.steps
+            iterations = min(self.pilot_iterations, max(16, int(left / per_iteration) + 1))
         chain.batches = BatchMeans(chain.total.shape, batch=max(2, iterations // 8))
-        started = time.perf_counter()
-        chain.iterate(iterations)
-        iteration_seconds = (time.perf_counter() - started) / iterations
+        chain.batches.add(first)
+        chain.iterate(iterations - 1)
+        iteration_seconds = (time.perf_counter() - timed) / (iterations - 1)
         var_bundles = box_filter(chain.variance().mean(axis=2) * iterations, self.pool_bundles)
         var_bundles = np.maximum(var_bundles, self.bundle_floor * mean.mean(axis=2) ** 2)
-        pixel_samples = len(smooth) * int(mask.sum())
+        for _ in range(max(BUNDLE_GAP, self.bundle_options["burn_in"] - chain.steps)):
+            chain.step()
         cost_bdpt, cost_iteration = self.given_costs
-        self.pilot = Pilot(var_bdpt, var_bundles, mean, smooth, specular, mask,
+        self.pilot = Pilot(var_bdpt, np.maximum(var_both - var_bdpt, 0.0), var_bundles, mean, smooth, specular, mask,
                            cost_bdpt or bdpt_seconds / pixel_samples, cost_iteration or iteration_seconds,
-                           time.perf_counter() - start)
+                           time.perf_counter() - start, setup_seconds, reused_image, len(reused))
         return self.pilot
 
     # -- 2. allocation --------------------------------------------------------------------
@@ -326,7 +373,8 @@ class CombinedRenderer:
         importance = None
         if self.objective == "relative":
             importance = 1.0 / (pilot.mean.mean(axis=2) ** 2 + RELMSE_EPSILON)
-        model = PixelVarianceModel(a.ravel(), b.ravel(), None if importance is None else importance.ravel())
+        model = PixelVarianceModel(a.ravel(), b.ravel(), None if importance is None else importance.ravel(),
+                                   np.where(np.isfinite(pilot.var_specular), pilot.var_specular, 0.0).ravel())
         round_budget = pilot.cost_bdpt * self.height * self.width
         if model.covered.any():
             found = solve_pixels(model, pilot.cost_bdpt, pilot.cost_iteration, round_budget)
@@ -338,35 +386,34 @@ class CombinedRenderer:
 
     # -- 3. main run ----------------------------------------------------------------------
 
-    def _target_counts(self, rounds: int) -> tuple[np.ndarray, int]:
+    def _target_counts(self, rounds: float) -> tuple[np.ndarray, int]:
+        """Counts after ``rounds`` rounds: ``max(min_spp, round(rounds n_p))`` and ``round(rounds M)``.
+
+        A pixel the ray bundles have no precision for always gets a BDPT sample.
+        """
         plan = self.planned
-        bdpt = np.maximum(self.min_spp, np.floor(rounds * plan.bdpt_rate + 0.5)).astype(np.int64)
+        least = np.where(plan.precision_bundles > 0, self.min_spp, max(self.min_spp, 1))
+        bdpt = np.maximum(least, np.floor(rounds * plan.bdpt_rate + 0.5)).astype(np.int64)
         return bdpt, int(math.floor(rounds * plan.iterations_rate + 0.5))
 
-    def run_rounds(self, n: int = 1) -> None:
-        """Run ``n`` more rounds of the main run (pilot and plan first if not done)."""
+    def run_rounds(self, n: float = 1) -> None:
+        """Run ``n`` more rounds of the main run (pilot and plan first if not done); ``n`` may be a fraction."""
+        if not (isinstance(n, (int, float)) and math.isfinite(n) and n > 0):
+            raise ValueError(f"combined: rounds must be a positive number, got {n!r}")
         if self.planned is None:
             self.plan()
         start = time.perf_counter()
         seed = _stream(self.seed, _MAIN_STREAM)
-        for _ in range(int(n)):
-            self.rounds += 1
-            bdpt_target, iterations_target = self._target_counts(self.rounds)
-            more = bdpt_target.ravel() - self.bdpt.counts
-            if more.any():
-                self.bdpt.add(seed, np.maximum(more, 0), self.planned.bdpt_rate, self.planned.iterations_rate)
-            if iterations_target > self.bundle_iterations:
-                self._iterate_bundles(seed, iterations_target - self.bundle_iterations)
+        self.rounds += n
+        bdpt_target, iterations_target = self._target_counts(self.rounds)
+        more = bdpt_target.ravel() - self.bdpt.counts
+        if more.any():
+            self.bdpt.add(seed, np.maximum(more, 0), self.planned.bdpt_rate, self.planned.iterations_rate)
+        if iterations_target > self.bundle_iterations:
+            self._iterate_bundles(iterations_target - self.bundle_iterations)
         self.main_seconds += time.perf_counter() - start
 
-    def _iterate_bundles(self, seed: int, n: int) -> None:
-        if self.bundles is None:
-            options = dict(self.bundle_options)
-            if self.patches is not None:
-                options["patches"] = self.patches
-            self.bundles = RayBundleIteration(self.kernel_scene, seed=seed, incoming_terms=self.weights == "seed",
-                                              **options)
-            self.bundles.run_burn_in()
+    def _iterate_bundles(self, n: int) -> None:
         chain = self.bundles
         for _ in range(n):
             if self.weights == "seed":
@@ -404,7 +451,11 @@ class CombinedRenderer:
 
     def images(self) -> dict[str, np.ndarray]:
         """``bdpt``, ``bdpt_weighted``, ``raybundle``, ``raybundle_weighted``, ``combined``,
-        ``weight_bdpt`` and ``weight_raybundle`` ([H, W] weights), all from the main run."""
+        ``weight_bdpt`` and ``weight_raybundle`` ([H, W] shares of each technique in ``combined``).
+
+        ``bdpt`` and ``raybundle`` are the main run's own images; the weighted ones and
+        ``combined`` hold the pilot's BDPT image too, at the share :meth:`pilot_share_of` gives.
+        """
         bdpt = self.bdpt.image(SMOOTH) + self.bdpt.image(SPECULAR)
         iterations = max(self.bundle_iterations, 1)
         bundles = self.bundle_total / iterations
@@ -418,9 +469,33 @@ class CombinedRenderer:
             bundles_weighted = self.bundle_weighted / iterations
             weight_bdpt = self.bdpt.seed_weight_image()
             weight_bundles = self.bundle_weight / iterations if self.bundle_iterations else np.zeros_like(weight_bdpt)
+        beta = self.pilot_share_of()
+        bdpt_weighted = beta[..., None] * self.pilot.reused_image + (1.0 - beta[..., None]) * bdpt_weighted
+        bundles_weighted = (1.0 - beta[..., None]) * bundles_weighted
+        weight_bdpt, weight_bundles = beta + (1.0 - beta) * weight_bdpt, (1.0 - beta) * weight_bundles
         combined = bdpt_weighted + bundles_weighted
         return dict(bdpt=bdpt, bdpt_weighted=bdpt_weighted, raybundle=bundles, raybundle_weighted=bundles_weighted,
                     combined=combined, weight_bdpt=weight_bdpt, weight_raybundle=weight_bundles)
+
+    def pilot_share_of(self) -> np.ndarray:
+        """The weight ``beta_p`` of the pilot's reused BDPT image ``P`` in the final image, [H, W] (eq. (C.6)).
+
+        The pilot's BDPT batches are split: the first half (rounded up) *measures* (every
+        variance, the plan, the weights), the rest is *reused*. The final image is
+        ``beta P + (1 - beta) I_main`` with the inverse-variance share
+        ``beta = V_main / (V_main + V_P)`` of the predicted variances, which come from the
+        measuring batches and the counts alone. ``P`` (BDPT's unbiased image at the pilot's
+        pixels) is independent of all of that, and the main run's image is unbiased for any
+        weights and counts the pilot chose, so the sum is unbiased. 0 off the pilot's pixels.
+        """
+        pilot = self.pilot
+        if pilot is None or pilot.reused_samples == 0 or self.rounds == 0:
+            return np.zeros((self.height, self.width))
+        main = self._main_variance().mean(axis=2)
+        reused = self._pooled_bdpt(pilot.specular_batches + pilot.smooth_batches).mean(axis=2) / pilot.reused_samples
+        total = main + reused
+        share = np.where(total > 0, main / np.where(total > 0, total, 1.0), 0.0)
+        return np.where(pilot.mask & np.isfinite(share), share, 0.0)
 
     def weight_bdpt(self) -> np.ndarray:
         """BDPT's prefix weight per pixel at the counts done so far, [H, W].
@@ -434,21 +509,36 @@ class CombinedRenderer:
         return prefix_weight(bdpt_rate, self.planned.precision_bdpt, float(self.bundle_iterations),
                              self.planned.precision_bundles)
 
-    def predicted_variance(self) -> np.ndarray:
-        """Variance of each pixel of the prefix-weighted image from the pilot, [H, W, 3].
+    def _pooled_bdpt(self, batches: np.ndarray) -> np.ndarray:
+        """Per-sample variance of pilot ``batches`` [B, H, W, 3], pooled over the pilot's pixels."""
+        per_sample = batches.var(axis=0, ddof=1)
+        return np.stack([masked_pool(c, self.pilot.mask, self.pool_bdpt) for c in per_sample.transpose(2, 0, 1)], axis=2)
 
-        ``var(D + w S) / n_p + (1 - w)^2 var_r / M`` with the per-sample variance of
-        ``D + w S`` from the pilot images (the classes share their samples).
-        """
+    def _main_variance(self) -> np.ndarray:
+        """``var(D + w S) / n_p + (1 - w)^2 var_r / M``, the main run's predicted variance, [H, W, 3]."""
         pilot, w = self.pilot, self.weight_bdpt()[..., None]
         if self.weights != "prefix":
             w = np.ones_like(w)
-        per_sample = (pilot.specular_batches + w * pilot.smooth_batches).var(axis=0, ddof=1)
-        bdpt_part = np.stack([masked_pool(c, pilot.mask, self.pool_bdpt) for c in per_sample.transpose(2, 0, 1)], axis=2)
         n = self.bdpt.counts.reshape(self.height, self.width, 1)
-        variance = bdpt_part / np.maximum(n, 1)
+        variance = self._pooled_bdpt(pilot.specular_batches + w * pilot.smooth_batches) / np.maximum(n, 1)
         if self.bundle_iterations:
             variance = variance + (1.0 - w) ** 2 * pilot.var_bundles[..., None] / self.bundle_iterations
+        return variance
+
+    def predicted_variance(self) -> np.ndarray:
+        """Variance of each pixel of the combined image from the pilot, [H, W, 3].
+
+        ``(1 - beta)^2 V_main + beta^2 V_P``: the main run's ``var(D + w S) / n_p + (1 - w)^2 var_r / M``
+        (per-sample variances from the measuring pilot batches; the classes share their
+        samples; for the seed weights ``w = 1``) and the reused pilot image's, with ``beta`` of
+        :meth:`pilot_share_of`.
+        """
+        variance = self._main_variance()
+        beta = self.pilot_share_of()[..., None]
+        if np.any(beta > 0):
+            pilot = self.pilot
+            reused = self._pooled_bdpt(pilot.specular_batches + pilot.smooth_batches) / pilot.reused_samples
+            variance = (1.0 - beta) ** 2 * variance + beta**2 * reused
         return variance
 
     @property
@@ -465,13 +555,15 @@ class CombinedResult:
     variance: np.ndarray
     pilot: Pilot
     plan: Plan
-    rounds: int
+    rounds: float
     bdpt_spp_mean: float
     iterations: int
     seconds: float
     main_seconds: float
     compile_seconds: float
     weights: str
+    setup_seconds: float  # the ray-bundle chain's set-up, inside ``seconds``
+    plan_seconds: float  # the allocation, inside ``seconds``
 
     @property
     def image(self) -> np.ndarray:
@@ -492,17 +584,22 @@ def render_combined(kernel_scene: KernelScene, seconds: float | None = None, rou
     engine = CombinedRenderer(kernel_scene, seed=seed, **options)
     compile_seconds = engine.compile()
     start = time.perf_counter()
+    engine.run_pilot()
+    planned = time.perf_counter()
     engine.plan()
+    plan_seconds = time.perf_counter() - planned
     if rounds is not None:
         engine.run_rounds(int(rounds))
     else:
-        engine.run_rounds(1)
+        step = ROUND_STEP
+        engine.run_rounds(step)
         while True:
             left = seconds - (time.perf_counter() - start)
             per_round = engine.main_seconds / engine.rounds
-            if left < per_round:
+            if left < step * per_round:
                 break
-            engine.run_rounds(max(1, int(left / per_round) // 2))
+            engine.run_rounds(max(step, step * math.floor(0.5 * left / per_round / step)))
     return CombinedResult(engine.images(), engine.predicted_variance(), engine.pilot, engine.planned, engine.rounds,
                           float(engine.bdpt.counts.mean()), engine.bundle_iterations, time.perf_counter() - start,
-                          engine.main_seconds, compile_seconds, engine.weights)
+                          engine.main_seconds, compile_seconds, engine.weights, engine.pilot.setup_seconds,
+                          plan_seconds)

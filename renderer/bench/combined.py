@@ -1,17 +1,20 @@
 """The combined renderer at equal time against its parts, the path tracer and Mitsuba 3.
 
 Every technique renders every scene for the same ``--seconds`` (the combined renderer's
-pilot included; numba compile and BVH excluded for all): path, BDPT, ray bundles and the
-combined renderer with each weighting of ``--weights``; Mitsuba 3's ``path`` for the same
-seconds when it is installed (``speed`` part's child process). relMSE against the
-references. With ``--bias`` the combined renderer also renders each scene twice more,
+pilot and the ray bundles' set-up included; numba compile and BVH excluded for all): path,
+BDPT, ray bundles and the combined renderer with each weighting of ``--weights``; Mitsuba 3's
+``path`` for the same seconds when it is installed (``speed`` part's child process). relMSE
+against the references. The combined renderer's line also gives where its time went: the ray
+bundles' set-up (patches, eye samples, first shot), the pilot, the allocation and the main
+run (compile apart). ``--binning N`` renders films ``N`` times smaller per axis against the
+box-averaged references (a quick run; Mitsuba is then not run). With ``--bias`` the combined renderer also renders each scene twice more,
 independently, for ``--bias-seconds``: the cross term of the two errors estimates the
 squared bias alone (``renderer.bench.raybundle.cross_relmse``): the seed weighting's bias,
 next to the prefix weighting's, which is the ray bundles' discretization floor.
 
 Final line: ``combined_vs_best_single=<max over scenes of relMSE combined / min(relMSE bdpt,
 relMSE raybundle)>`` for the first weighting of ``--weights``, then per scene the ratios to
-BDPT, ray bundles, path and Mitsuba.
+BDPT, ray bundles, path and Mitsuba, and the seconds of the ray-bundle set-up and the pilot.
 """
 
 from __future__ import annotations
@@ -37,6 +40,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-mitsuba", action="store_true", help="do not run Mitsuba 3 even when installed")
     parser.add_argument("--bias", action="store_true", help="also estimate each weighting's bias from two renders")
     parser.add_argument("--bias-seconds", type=float, default=60.0, help="seconds of each bias render (default: %(default)s)")
+    parser.add_argument("--binning", type=int, default=1, help="films this many times smaller per axis, against "
+                        "the box-averaged references (default: %(default)s)")
 
 
 def _combined_options(args, weights: str, seconds: float) -> dict:
@@ -49,16 +54,31 @@ def _render(scene, technique: str, seconds: float, seed: int, options: dict):
     return render(scene, technique=technique, seconds=seconds, seed=seed, progress=False, **options)
 
 
+def _render_combined(scene, seconds: float, seed: int, options: dict):
+    """The combined renderer through :func:`renderer.combined.render_combined`, for its time split."""
+    from renderer.combined import render_combined
+    from renderer.kernels.data import prepare_scene
+
+    return render_combined(prepare_scene(scene)[0], seconds=seconds, seed=seed, **options)
+
+
+def _time_split(result) -> str:
+    return (f"{result.rounds:g} rounds, BDPT {result.bdpt_spp_mean:.2f} spp, {result.iterations} iterations; "
+            f"set-up {result.setup_seconds:.1f} s, pilot {result.pilot.seconds:.1f} s, plan {result.plan_seconds:.2f} s, "
+            f"main {result.main_seconds:.1f} s (compile {result.compile_seconds:.1f} s apart)")
+
+
 def _bias(args, name: str, scene, ref, weights: str) -> tuple[float, float]:
     """Cross-term estimate of the squared bias (relMSE units) and the block-mean bias of ``weights``."""
     from renderer.bench.raybundle import cross_block_relmse, cross_relmse
 
-    first, second = (_render(scene, "combined", args.bias_seconds, args.seed + 100 + k,
-                             _combined_options(args, weights, args.bias_seconds)).image for k in range(2))
+    first, second = (_render_combined(scene, args.bias_seconds, args.seed + 100 + k,
+                                      _combined_options(args, weights, args.bias_seconds)).image for k in range(2))
     return cross_relmse(first, second, ref), cross_block_relmse(first, second, ref)
 
 
 def run(args) -> dict:
+    from renderer.bench.raybundle import downsampled
     from renderer.bench.speed import _choose_variant, measure_mitsuba
     from renderer.compare import relmse
     from renderer.scene import builtin
@@ -73,23 +93,32 @@ def run(args) -> dict:
             raise ValueError(f"bench combined: --weights takes prefix and seed, got {weights!r}")
     if not weightings:
         raise ValueError("bench combined: --weights names no weighting")
+    if args.binning < 1:
+        raise ValueError(f"bench combined: --binning must be a positive integer, got {args.binning}")
     print(f"# NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'default')}, cpus={os.cpu_count()}, "
           f"{args.seconds:g} s per technique and scene; ray bundles {args.patches} patches, {args.lines}^2 lines",
           flush=True)
-    mitsuba = None if args.no_mitsuba else _choose_variant("auto")
+    mitsuba = None if args.no_mitsuba or args.binning > 1 else _choose_variant("auto")
     bundle_options = {"patches": args.patches, "lines": args.lines}
     table: dict[tuple[str, str], float] = {}
     figures: dict = {}
     with tempfile.TemporaryDirectory() as scratch:
         for name in names:
-            scene, ref = builtin.load_builtin(name), builtin.reference(name)
-            runs = [(t, t, bundle_options if t == "raybundle" else {}) for t in SINGLES]
-            runs += [(f"combined-{w}", "combined", _combined_options(args, w, args.seconds)) for w in weightings]
-            for label, technique, options in runs:
-                result = _render(scene, technique, args.seconds, args.seed, options)
+            scene, ref = downsampled(builtin.load_builtin(name), builtin.reference(name), args.binning)
+            for technique in SINGLES:
+                result = _render(scene, technique, args.seconds, args.seed, bundle_options if technique == "raybundle" else {})
+                table[name, technique] = relmse(result.image, ref)
+                print(f"{name:15s} {technique:16s} {result.spp:5d} spp/iterations in {result.seconds:6.1f} s: "
+                      f"relMSE {table[name, technique]:.4g}", flush=True)
+            for weights in weightings:
+                label = f"combined-{weights}"
+                result = _render_combined(scene, args.seconds, args.seed, _combined_options(args, weights, args.seconds))
                 table[name, label] = relmse(result.image, ref)
-                print(f"{name:15s} {label:16s} {result.spp:5d} spp/iterations/rounds in {result.seconds:6.1f} s: "
-                      f"relMSE {table[name, label]:.4g}", flush=True)
+                if weights == weightings[0]:
+                    figures[f"{name.replace('-', '_')}_setup_seconds"] = result.setup_seconds
+                    figures[f"{name.replace('-', '_')}_pilot_seconds"] = result.pilot.seconds
+                print(f"{name:15s} {label:16s} in {result.seconds:6.1f} s: relMSE {table[name, label]:.4g}; "
+                      f"{_time_split(result)}", flush=True)
             if mitsuba is not None:
                 row = measure_mitsuba(name, builtin.scene_path(name), args.seconds, mitsuba, Path(scratch))
                 if "mitsuba_relmse" in row:
@@ -105,6 +134,7 @@ def run(args) -> dict:
                           f"block relMSE {block:.3g} ({args.bias_seconds:g} s renders)", flush=True)
     if mitsuba is None:
         print("# Mitsuba 3 not run: the combined_vs_mitsuba ratios are missing")
+    setup_figures = {key: figures.pop(key) for key in list(figures) if key.endswith(("_setup_seconds", "_pilot_seconds"))}
     head = f"combined-{weightings[0]}"
     ratios = {name: table[name, head] / min(table[name, "bdpt"], table[name, "raybundle"]) for name in names}
     result = {"combined_vs_best_single": max(ratios.values())}
@@ -117,4 +147,5 @@ def run(args) -> dict:
         for weights in weightings[1:]:
             result[f"{scene_key}_{weights}_vs_{weightings[0]}"] = table[name, f"combined-{weights}"] / table[name, head]
     result.update(figures)
+    result.update(setup_figures)
     return result
