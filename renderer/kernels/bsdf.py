@@ -13,6 +13,7 @@ BDPT vertex is ``bsdf_pdf(mats, m, wo, wi)``.
   For a delta lobe (ideal mirror) ``delta`` is True, ``pdf_w`` is the discrete
   probability of picking that lobe and ``weight`` its reflectance divided by it. A failed
   sample returns a zero weight and ``pdf_w = 0``.
+* :func:`bsdf_eval_pdf` -- both of the first two in one pass;
 * :func:`has_nondelta` -- whether next-event estimation can connect at this material.
 
 Formulas are Mitsuba 3's (see ``docs/conventions.md``): one-sided surfaces reflect only
@@ -131,6 +132,49 @@ def _leaf_pdf(mats, m, wi, wo):
 
 
 @jit_noalloc
+def _leaf_eval_pdf(mats, m, wi, wo):
+    """``(f, pdf_w)`` of leaf ``m`` at once (the half vector and D shared)."""
+    wi, wo = _front(mats, m, wi, wo)
+    if wi[2] <= 0.0 or wo[2] <= 0.0:
+        return _BLACK, 0.0
+    kind = mats.kind[m]
+    if kind == DIFFUSE:
+        return vec.scale(vec.row(mats.reflectance, m), _INV_PI), wo[2] * _INV_PI
+    if kind == ROUGH_CONDUCTOR:
+        alpha = mats.alpha[m]
+        h = vec.normalize(vec.add(wi, wo))
+        d_g1 = ggx_d(alpha, h) * ggx_g1(alpha, wi, h)
+        value = d_g1 * ggx_g1(alpha, wo, h) / (4.0 * wi[2] * wo[2])
+        return vec.scale(vec.row(mats.reflectance, m), value), d_g1 / (4.0 * wi[2])
+    return _BLACK, 0.0
+
+
+@jit_noalloc
+def _leaf_sample(mats, m, wi, u1, u2):
+    """:func:`bsdf_sample` of a leaf: the weight in closed form, without evaluating f.
+
+    Diffuse: ``f cos / pdf_w`` is the reflectance. GGX with visible-normal sampling:
+    ``f cos / pdf_w = R G1(wo)`` (the D and G1(wi) of f and pdf cancel).
+    """
+    wo, ok = _leaf_sample_direction(mats, m, wi, u1, u2)
+    if not ok:
+        return _BLACK, _BLACK, 0.0, False
+    kind = mats.kind[m]
+    reflectance = vec.row(mats.reflectance, m)
+    if kind == CONDUCTOR:
+        return wo, reflectance, 1.0, True
+    wi_f, wo_f = _front(mats, m, wi, wo)
+    if kind == DIFFUSE:
+        return wo, reflectance, wo_f[2] * _INV_PI, False
+    alpha = mats.alpha[m]
+    h = vec.normalize(vec.add(wi_f, wo_f))
+    pdf_w = ggx_d(alpha, h) * ggx_g1(alpha, wi_f, h) / (4.0 * wi_f[2])
+    if not pdf_w > 0.0:
+        return _BLACK, _BLACK, 0.0, False
+    return wo, vec.scale(reflectance, ggx_g1(alpha, wo_f, h)), pdf_w, False
+
+
+@jit_noalloc
 def _leaf_sample_direction(mats, m, wi, u1, u2):
     """A direction from leaf ``m``'s own sampler (front-side frame): ``(wo, ok)``."""
     flip = mats.twosided[m] == 1 and wi[2] < 0.0
@@ -184,6 +228,18 @@ def bsdf_eval(mats, m, wi, wo):
 
 
 @jit_noalloc
+def bsdf_eval_pdf(mats, m, wi, wo):
+    """``(bsdf_eval, bsdf_pdf)`` of material ``m`` in one pass (what next-event estimation needs)."""
+    if mats.kind[m] != BLEND:
+        return _leaf_eval_pdf(mats, m, wi, wo)
+    wi, wo = _front(mats, m, wi, wo)
+    w = mats.weight[m]
+    f0, pdf0 = _leaf_eval_pdf(mats, mats.children[m, 0], wi, wo)
+    f1, pdf1 = _leaf_eval_pdf(mats, mats.children[m, 1], wi, wo)
+    return vec.add(vec.scale(f0, 1.0 - w), vec.scale(f1, w)), (1.0 - w) * pdf0 + w * pdf1
+
+
+@jit_noalloc
 def bsdf_pdf(mats, m, wi, wo):
     """Solid-angle density of sampling ``wo`` given ``wi`` (non-delta lobes)."""
     if mats.kind[m] != BLEND:
@@ -198,15 +254,14 @@ def bsdf_pdf(mats, m, wi, wo):
 @jit_noalloc
 def bsdf_sample(mats, m, wi, u_lobe, u1, u2):
     """Sample ``wo`` given ``wi``: ``(wo, weight = f cos / pdf_w, pdf_w, delta)``."""
-    leaf = m
-    lobe_probability = 1.0
+    if mats.kind[m] != BLEND:
+        return _leaf_sample(mats, m, wi, u1, u2)
+    w = mats.weight[m]
+    if u_lobe < w:
+        leaf, lobe_probability = mats.children[m, 1], w
+    else:
+        leaf, lobe_probability = mats.children[m, 0], 1.0 - w
     wi_f, _ = _front(mats, m, wi, wi)
-    if mats.kind[m] == BLEND:
-        w = mats.weight[m]
-        if u_lobe < w:
-            leaf, lobe_probability = mats.children[m, 1], w
-        else:
-            leaf, lobe_probability = mats.children[m, 0], 1.0 - w
     wo_f, ok = _leaf_sample_direction(mats, leaf, wi_f, u1, u2)
     if not ok or lobe_probability <= 0.0:
         return _BLACK, _BLACK, 0.0, False
@@ -217,10 +272,9 @@ def bsdf_sample(mats, m, wi, u_lobe, u1, u2):
         # the blend weight of the mirror equals its selection probability: they cancel
         reflectance = vec.row(mats.reflectance, leaf)
         return wo, reflectance, lobe_probability, True
-    pdf_w = bsdf_pdf(mats, m, wi, wo)
+    f, pdf_w = bsdf_eval_pdf(mats, m, wi, wo)
     if pdf_w <= 0.0:
         return _BLACK, _BLACK, 0.0, False
-    f = bsdf_eval(mats, m, wi, wo)
     return wo, vec.scale(f, abs(wo[2]) / pdf_w), pdf_w, False
 
 

@@ -25,7 +25,7 @@ from numba import prange
 from misseries.kernels.weights import power_pair_weight
 
 from . import vec
-from .bsdf import bsdf_eval, bsdf_pdf, bsdf_sample, has_nondelta
+from .bsdf import bsdf_eval_pdf, bsdf_sample, has_nondelta
 from .bvh import any_hit, closest_hit, new_stack
 from .camera import generate_ray
 from .data import KernelScene
@@ -115,7 +115,7 @@ def _next_event(scene, frame, p, n_g, wi, m, key, base, stack):
     if vec.is_black(le) or cos_light <= 0.0:
         return black, 0
     wo = to_local(frame, wl)
-    f = bsdf_eval(scene.materials, m, wi, wo)
+    f, pdf_bsdf_w = bsdf_eval_pdf(scene.materials, m, wi, wo)
     if vec.is_black(f):
         return black, 0
     origin = offset_origin(p, n_g, wl)
@@ -127,7 +127,7 @@ def _next_event(scene, frame, p, n_g, wi, m, key, base, stack):
     if any_hit(scene.bvh, origin, vec.scale(segment, 1.0 / seg_len), 0.0, seg_len * (1.0 - _SHADOW_EPS), stack):
         return black, 1
     pdf_light_w = pdf_a * dist2 / cos_light
-    weight = power_pair_weight(pdf_light_w, bsdf_pdf(scene.materials, m, wi, wo), 2.0)
+    weight = power_pair_weight(pdf_light_w, pdf_bsdf_w, 2.0)
     return vec.scale(vec.mul(f, le), abs(wo[2]) * weight / pdf_light_w), 1
 
 
