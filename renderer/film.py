@@ -71,16 +71,23 @@ class Film:
         return np.sqrt(self.variance())
 
     def merge(self, other: Film) -> Film:
-        """A new film holding the samples of both (exact: the sums add)."""
+        """A new film holding the samples of both (exact: the sums add).
+
+        ``ValueError`` when a merged sum overflows to Inf (it would reach the image).
+        """
         if other.shape != self.shape:
             raise ValueError(f"Film.merge: shapes differ, {self.shape} and {other.shape}")
         merged = Film(self.width, self.height)
-        merged.total = self.total + other.total
-        merged.total_sq = self.total_sq + other.total_sq
+        with np.errstate(over="ignore"):  # an overflow is reported below
+            merged.total = self.total + other.total
+            merged.total_sq = self.total_sq + other.total_sq
+            merged.splat = self.splat + other.splat
         merged.count = self.count + other.count
-        merged.splat = self.splat + other.splat
         merged.light_paths = self.light_paths + other.light_paths
         merged.bad_samples = self.bad_samples + other.bad_samples
+        for field in ("total", "total_sq", "splat"):
+            if not np.isfinite(getattr(merged, field)).all():
+                raise ValueError(f"Film.merge: the merged {field} overflows (samples of magnitude near 1e154 or more)")
         return merged
 
     def samples_per_pixel(self) -> int:

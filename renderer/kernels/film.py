@@ -23,12 +23,22 @@ from .vec import is_finite
 
 @jit_noalloc
 def add_sample(total, total_sq, count, row, col, rgb):
-    """Add one finite pixel sample; returns False (and adds nothing) for NaN / Inf."""
+    """Add one pixel sample; returns False (and adds nothing) unless every sum stays finite.
+
+    A sample is rejected when it is NaN or infinite, and also when it is finite but its
+    square or the new sums would overflow (|value| above about 1e154): the film then
+    never holds an Inf, and its mean and variance stay finite.
+    """
     if not is_finite(rgb):
         return False
+    new_total = (total[row, col, 0] + rgb[0], total[row, col, 1] + rgb[1], total[row, col, 2] + rgb[2])
+    new_sq = (total_sq[row, col, 0] + rgb[0] * rgb[0], total_sq[row, col, 1] + rgb[1] * rgb[1],
+              total_sq[row, col, 2] + rgb[2] * rgb[2])
+    if not (is_finite(new_total) and is_finite(new_sq)):
+        return False
     for k in range(3):
-        total[row, col, k] += rgb[k]
-        total_sq[row, col, k] += rgb[k] * rgb[k]
+        total[row, col, k] = new_total[k]
+        total_sq[row, col, k] = new_sq[k]
     count[row, col] += 1
     return True
 
@@ -38,8 +48,8 @@ def accumulate_splats(splat, rows, cols, values, n_records):
     """Add records ``0 .. n_records - 1`` to ``splat`` [H, W, 3] in order.
 
     ``rows`` / ``cols`` are int arrays, ``values`` [N, 3]; a record with row < 0 is an
-    empty slot and is skipped, as are non-finite values. Returns the number of records
-    dropped as non-finite.
+    empty slot and is skipped, as are non-finite values and values that would make the
+    pixel's sum overflow. Returns the number of records dropped.
     """
     dropped = 0
     for i in range(n_records):
@@ -51,7 +61,9 @@ def accumulate_splats(splat, rows, cols, values, n_records):
             dropped += 1
             continue
         c = cols[i]
-        splat[r, c, 0] += v0
-        splat[r, c, 1] += v1
-        splat[r, c, 2] += v2
+        s0, s1, s2 = splat[r, c, 0] + v0, splat[r, c, 1] + v1, splat[r, c, 2] + v2
+        if not (math.isfinite(s0) and math.isfinite(s1) and math.isfinite(s2)):
+            dropped += 1
+            continue
+        splat[r, c, 0], splat[r, c, 1], splat[r, c, 2] = s0, s1, s2
     return dropped

@@ -61,6 +61,25 @@ def test_non_finite_samples_never_reach_the_film():
     np.testing.assert_allclose(film.mean()[0, 0], [1.0, 1.5, 2.0])
 
 
+def test_huge_finite_samples_never_overflow_the_sums():
+    film = Film(3, 2)
+    values = np.array([[1e200, 0.0, 0.0],  # finite, but its square is inf: rejected
+                       [1e154, 1.0, 1.0],  # square 1e308: kept
+                       [1e154, 1.0, 1.0],  # the sum of squares would reach inf: rejected
+                       [2.0, 2.0, 2.0]])
+    rejected = _add_all(film.total, film.total_sq, film.count, np.zeros(4, dtype=np.int64),
+                        np.zeros(4, dtype=np.int64), values)
+    assert rejected == 2 and film.count[0, 0] == 2
+    assert np.isfinite(film.total_sq).all() and np.isfinite(film.sample_variance()).all()
+    assert np.isfinite(film.mean()).all() and np.isfinite(film.stderr()).all()
+    splat = np.zeros((2, 3, 3))
+    dropped = F.accumulate_splats(splat, np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.int64),
+                                  np.array([[1e308, 0.0, 0.0], [1e308, 0.0, 0.0]]), 2)
+    assert dropped == 1 and splat[0, 0, 0] == 1e308
+    with pytest.raises(ValueError, match="overflows"):
+        film.merge(film)
+
+
 def test_splats_add_in_order_and_scale_by_light_paths():
     film = Film(3, 2)
     rows = np.array([0, 1, -1, 1, 0])
