@@ -12,9 +12,12 @@ Options: ``heuristic`` ("power", beta = 2, the default; or "balance"), ``light_o
 (t = 1 strategies only, unweighted: plain light tracing), ``debug_depth`` (0: no strategy
 images).
 
-Variance: the film's per-pixel variance covers the camera-side estimates only (splats land
-on other pixels than their sample's); for error bars of a BDPT image render independent
-seeds and take batch means (as the reference tests do).
+Variance: a pass renders one sample per pixel at a time, and each such sub-pass is one
+batch: its image (camera-side estimates plus that sub-pass's splats, which land on other
+pixels than their samples') is an independent, unbiased image of the pixel, so the spread of
+the batches gives each pixel's per-sample variance *including* light tracing
+(:meth:`BDPT.variance`; the technique puts it into the film when the render ends). The
+film's own accumulators see the camera side only.
 """
 
 from __future__ import annotations
@@ -66,6 +69,8 @@ class BDPT:
         self.debug_splat_weighted = np.zeros((n, *hw, 3))
         self.debug_splat_unweighted = np.zeros((n, *hw, 3))
         self.samples = 0  # pixel samples per pixel rendered by this object (for the debug images)
+        self.batch_sum = np.zeros((self.height, self.width, 3))  # sum of the one-sample images, splats included
+        self.batch_sum_sq = np.zeros((self.height, self.width, 3))
 
     def compile(self) -> None:
         """Compile (or load from the cache) the kernels with a pass of zero samples."""
@@ -82,6 +87,26 @@ class BDPT:
         if (film.height, film.width) != (self.height, self.width):
             raise ValueError(f"bdpt: film is {film.width}x{film.height}, the camera {self.width}x{self.height}")
         n_pixels = self.width * self.height
+        if sample_terms is not None and (sample_terms.shape[:2] != (n_pixels, n_samples)
+                                         or sample_seed.shape != (n_pixels, n_samples, 4)):
+            raise ValueError(f"bdpt: sample_terms must be [{n_pixels}, {n_samples}, D, 3] and sample_seed "
+                             f"[{n_pixels}, {n_samples}, 4]")
+        if n_samples == 0:  # compiles (or loads) the kernels
+            return self._sub_pass(film, seed, int(sample_start), 0, None, None)
+        rays = 0
+        for k in range(int(n_samples)):
+            terms = seeds = None
+            if sample_terms is not None:
+                terms, seeds = np.zeros((n_pixels, 1) + sample_terms.shape[2:]), np.zeros((n_pixels, 1, 4))
+            rays += self._sub_pass(film, seed, int(sample_start) + k, 1, terms, seeds)
+            if terms is not None:
+                sample_terms[:, k] = terms[:, 0]
+                sample_seed[:, k] = seeds[:, 0]
+        return rays
+
+    def _sub_pass(self, film: Film, seed: int, sample: int, n_samples: int, sample_terms, sample_seed) -> int:
+        """Sample ``sample`` of every pixel (none for ``n_samples = 0``); its image is one batch."""
+        n_pixels = self.width * self.height
         bad = np.zeros(n_pixels, dtype=np.int64)
         rays = np.zeros(n_pixels, dtype=np.int64)
         self._block_splats[...] = 0.0
@@ -90,21 +115,38 @@ class BDPT:
             self._debug_splat_unweighted[...] = 0.0
         if sample_terms is None:
             sample_terms, sample_seed = np.zeros((0, 0, 0, 3)), np.zeros((0, 0, 4))
-        elif sample_terms.shape[:2] != (n_pixels, n_samples) or sample_seed.shape != (n_pixels, n_samples, 4):
-            raise ValueError(f"bdpt: sample_terms must be [{n_pixels}, {n_samples}, D, 3] and sample_seed "
-                             f"[{n_pixels}, {n_samples}, 4]")
-        render_pass(self.kernel_scene, np.uint64(seed), int(sample_start), int(n_samples), self.tag, self.param,
+        camera_before = film.total.copy()
+        render_pass(self.kernel_scene, np.uint64(seed), sample, n_samples, self.tag, self.param,
                     self.light_only, film.total, film.total_sq, film.count, self._block_splats, bad, rays,
                     self.debug_depth, self.debug_weighted, self.debug_unweighted, self._debug_splat_weighted,
                     self._debug_splat_unweighted, sample_terms, sample_seed)
-        film.splat += self._block_splats.sum(axis=0)
-        film.light_paths += n_pixels * int(n_samples)
+        splats = self._block_splats.sum(axis=0)
+        film.splat += splats
+        film.light_paths += n_pixels * n_samples
         film.bad_samples += int(bad.sum())
         if self.debug_depth:
             self.debug_splat_weighted += self._debug_splat_weighted.sum(axis=0)
             self.debug_splat_unweighted += self._debug_splat_unweighted.sum(axis=0)
-        self.samples += int(n_samples)
+        if n_samples:
+            # one light path per pixel: the splats' film normalisation W * H / light paths is 1
+            batch = film.total - camera_before + splats
+            self.batch_sum += batch
+            self.batch_sum_sq += batch * batch
+        self.samples += n_samples
         return int(rays.sum())
+
+    def variance(self) -> np.ndarray:
+        """Variance of each pixel's mean over the samples rendered by this object, splats included, [H, W, 3].
+
+        Every sample index is one batch (a sample per pixel and its light paths' splats), so the
+        batches are independent and identically distributed: the unbiased sample variance of
+        the batch images over their count. Zero below two samples.
+        """
+        n = self.samples
+        if n < 2:
+            return np.zeros_like(self.batch_sum)
+        mean = self.batch_sum / n
+        return np.maximum(self.batch_sum_sq - n * mean * mean, 0.0) / ((n - 1) * n)
 
     def strategy_images(self) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
         """``{(s, t): (weighted, unweighted)}`` images [H, W, 3] of the samples rendered so far."""

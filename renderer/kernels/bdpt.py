@@ -22,6 +22,11 @@ splats go to ``block_splats[b]``, one buffer per fixed block of pixels, so the i
 depend on the thread count. With ``debug_depth = D > 0`` every strategy of at most ``D``
 segments also lands, weighted and unweighted, in its own image (:func:`strategy_index`).
 Non-finite estimates are counted in ``bad`` and dropped.
+
+The strategies (:func:`hit_emitter`, :func:`next_event`, :func:`to_camera`, :func:`connect`),
+their helpers (:func:`local_direction`, :func:`walk_density`, :func:`rgb_mean`) and the
+parallel pass's scaffolding (:func:`new_workspace`, :func:`block_pixels`) are public:
+:mod:`renderer.kernels.combined` records the same strategies differently.
 """
 
 from __future__ import annotations
@@ -48,7 +53,7 @@ from .lights import emission_pdf_w, emitted, light_pdf_a, sample_light_point
 from .rng import mix64, sample_key, uniform
 
 _SHADOW_EPS = 1e-6  # shadow rays stop this relative distance short of their target
-_LIGHT_STREAM = np.uint64(0x6C62272E07BB0142)  # makes the light walk's key differ from the camera's
+LIGHT_STREAM = np.uint64(0x6C62272E07BB0142)  # makes the light walk's key differ from the camera's
 _BLACK = (0.0, 0.0, 0.0)
 SPLAT_BLOCKS = 8  # fixed pixel blocks, each with its own splat buffer
 
@@ -80,21 +85,22 @@ def _visible(scene, a, n_a, b, n_b, stack):
 
 
 @jit
-def _local(verts, k, w):
+def local_direction(verts, k, w):
+    """World direction ``w`` in the shading frame of vertex ``k`` of a subpath (``z`` along its normal)."""
     return to_local(frame_from_normal(shading_normal(verts, k)), w)
 
 
 @jit
 def _rev_at_previous(mats, verts, k, w_from_next):
     """Area density of ``verts[k-1]`` sampled at ``verts[k]`` arriving from ``w_from_next``."""
-    wi = _local(verts, k, w_from_next)
-    wo = _local(verts, k, incoming(verts, k))
+    wi = local_direction(verts, k, w_from_next)
+    wo = local_direction(verts, k, incoming(verts, k))
     pdf_w = bsdf_pdf(mats, material(verts, k), wi, wo)
     return area_density(pdf_w, position(verts, k), position(verts, k - 1), geometric_normal(verts, k - 1))
 
 
 @jit
-def _hit_emitter(scene, cam, t, light, ratios, ones, tag, param):
+def hit_emitter(scene, cam, t, light, ratios, ones, tag, param):
     """Strategy (0, t): the camera walk's vertex ``t - 1`` lies on an emitter."""
     mesh = scene.mesh
     tri = int(cam[t - 1, TRI])
@@ -116,7 +122,7 @@ def _hit_emitter(scene, cam, t, light, ratios, ones, tag, param):
 
 
 @jit
-def _next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param):
+def next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param):
     """Strategy (1, t): a light point connected to camera vertex ``t - 1``; ``(value, weight, rays, w_z)``.
 
     ``w_z`` is the photon-reflection density ``f |cos|`` of the camera vertex towards the light.
@@ -140,8 +146,8 @@ def _next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param):
     le = emitted(scene.emitters.radiance, scene.mesh.emitter[tri], ln_s, vec.neg(wl))
     if vec.is_black(le):
         return _BLACK, 0.0, 0, 0.0
-    wi_local = _local(cam, z, incoming(cam, z))
-    wo_local = _local(cam, z, wl)
+    wi_local = local_direction(cam, z, incoming(cam, z))
+    wo_local = local_direction(cam, z, wl)
     f = bsdf_eval(mats, m, wi_local, wo_local)
     if vec.is_black(f):
         return _BLACK, 0.0, 0, 0.0
@@ -165,11 +171,11 @@ def _next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param):
     z_rev_prev = _rev_at_previous(mats, cam, z, wl) if t >= 3 else 0.0
     weight = mis_weight(mats, scene.rr_depth, cam, nee, 1, t, z_rev_last, z_rev_prev, y_rev_last, 0.0,
                         ratios, ones, tag, param)
-    return value, weight, 1, _mean(f) * abs(wo_local[2])
+    return value, weight, 1, rgb_mean(f) * abs(wo_local[2])
 
 
 @jit
-def _to_camera(scene, light, s, cam, stack, ratios, ones, tag, param, light_only):
+def to_camera(scene, light, s, cam, stack, ratios, ones, tag, param, light_only):
     """Strategy (s, 1): light vertex ``s - 1`` seen by the camera; ``(value, weight, row, col, rays)``."""
     mats = scene.materials
     y = s - 1
@@ -187,7 +193,7 @@ def _to_camera(scene, light, s, cam, stack, ratios, ones, tag, param, light_only
         m = material(light, y)
         if not has_nondelta(mats, m):
             return _BLACK, 0.0, -1, -1, 0
-        f = bsdf_eval(mats, m, _local(light, y, incoming(light, y)), _local(light, y, to_camera))
+        f = bsdf_eval(mats, m, local_direction(light, y, incoming(light, y)), local_direction(light, y, to_camera))
     if vec.is_black(f):
         return _BLACK, 0.0, -1, -1, 0
     cos_camera = vec.dot(d, vec.row(camera.frame, 3))
@@ -211,7 +217,7 @@ def _to_camera(scene, light, s, cam, stack, ratios, ones, tag, param, light_only
 
 
 @jit
-def _connect(scene, light, s, cam, t, stack, ratios, ones, tag, param):
+def connect(scene, light, s, cam, t, stack, ratios, ones, tag, param):
     """Strategy (s >= 2, t >= 2): join ``light[s-1]`` and ``cam[t-1]``; ``(value, weight, rays, w_zy)``.
 
     ``w_zy`` is the product of both end points' photon-reflection densities ``f |cos|`` towards the light.
@@ -227,8 +233,8 @@ def _connect(scene, light, s, cam, t, stack, ratios, ones, tag, param):
     if dist2 <= 0.0:
         return _BLACK, 0.0, 0, 0.0
     w = vec.scale(to_y, 1.0 / math.sqrt(dist2))  # from z towards y
-    z_wi, z_wo = _local(cam, z, incoming(cam, z)), _local(cam, z, w)
-    y_wi, y_wo = _local(light, y, incoming(light, y)), _local(light, y, vec.neg(w))
+    z_wi, z_wo = local_direction(cam, z, incoming(cam, z)), local_direction(cam, z, w)
+    y_wi, y_wo = local_direction(light, y, incoming(light, y)), local_direction(light, y, vec.neg(w))
     f_z = bsdf_eval(mats, mz, z_wi, z_wo)
     f_y = bsdf_eval(mats, my, y_wi, y_wo)
     if vec.is_black(f_z) or vec.is_black(f_y):
@@ -246,16 +252,17 @@ def _connect(scene, light, s, cam, t, stack, ratios, ones, tag, param):
     y_rev_prev = _rev_at_previous(mats, light, y, vec.neg(w))
     weight = mis_weight(mats, scene.rr_depth, cam, light, s, t, z_rev_last, z_rev_prev, y_rev_last, y_rev_prev,
                         ratios, ones, tag, param)
-    return value, weight, 1, _mean(f_z) * abs(z_wo[2]) * _mean(f_y) * abs(y_wi[2])
+    return value, weight, 1, rgb_mean(f_z) * abs(z_wo[2]) * rgb_mean(f_y) * abs(y_wi[2])
 
 
 @jit
-def _mean(rgb):
+def rgb_mean(rgb):
+    """The mean of an RGB triple: the scalar the seed's densities and sums use."""
     return (rgb[0] + rgb[1] + rgb[2]) / 3.0
 
 
 @jit
-def _walk_density(verts, last):
+def walk_density(verts, last):
     """The seed's random-walk density ``prod w`` over the reflection vertices ``1 .. last`` of a walk."""
     p = 1.0
     for k in range(1, last + 1):
@@ -264,15 +271,15 @@ def _walk_density(verts, last):
 
 
 @jit
-def _record_term(terms, seed_sums, depth, weighted, walk_density):
+def _record_term(terms, seed_sums, depth, weighted, density):
     """Add one camera-side estimate to a sample's per-depth terms and to its seed sums (S_1, S_2)."""
     if depth > terms.shape[0]:
         return
     for c in range(3):
         terms[depth - 1, c] += weighted[c]
-    m = _mean(weighted)
-    seed_sums[0] += m * m * walk_density
-    seed_sums[1] += m * m * walk_density * walk_density * (2.0 * math.pi) ** (depth - 1)
+    m = rgb_mean(weighted)
+    seed_sums[0] += m * m * density
+    seed_sums[1] += m * m * density * density * (2.0 * math.pi) ** (depth - 1)
 
 
 @jit
@@ -302,7 +309,7 @@ def trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag
         n_cam, rays = 1, 0
     else:
         n_cam, rays = camera_subpath(scene, key, row, col, cam, cap_cam, stack)
-    n_light, light_rays = light_subpath(scene, mix64(key ^ _LIGHT_STREAM), light, cap_light, stack)
+    n_light, light_rays = light_subpath(scene, mix64(key ^ LIGHT_STREAM), light, cap_light, stack)
     rays += light_rays
     if with_terms:
         seed_sums[2] = cam[1, F_COS] if n_cam >= 2 else 0.0
@@ -315,7 +322,7 @@ def trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag
             if depth < 1 or (max_depth >= 0 and depth > max_depth):
                 continue
             if t == 1:
-                value, weight, r, c, traced = _to_camera(scene, light, s, cam, stack, ratios, ones, tag, param,
+                value, weight, r, c, traced = to_camera(scene, light, s, cam, stack, ratios, ones, tag, param,
                                                          light_only)
                 rays += traced
                 if weight <= 0.0:
@@ -331,14 +338,14 @@ def trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag
                     _debug_add(debug_splat_unweighted, index, r, c, value)
                 continue
             if s == 0:
-                value, weight = _hit_emitter(scene, cam, t, light, ratios, ones, tag, param)
+                value, weight = hit_emitter(scene, cam, t, light, ratios, ones, tag, param)
                 end_density = 1.0
             elif s == 1:
-                value, weight, traced, end_density = _next_event(scene, cam, t, nee, key, stack, ratios, ones, tag,
+                value, weight, traced, end_density = next_event(scene, cam, t, nee, key, stack, ratios, ones, tag,
                                                                  param)
                 rays += traced
             else:
-                value, weight, traced, end_density = _connect(scene, light, s, cam, t, stack, ratios, ones, tag,
+                value, weight, traced, end_density = connect(scene, light, s, cam, t, stack, ratios, ones, tag,
                                                               param)
                 rays += traced
             if weight <= 0.0:
@@ -346,7 +353,7 @@ def trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag
             weighted = vec.scale(value, weight)
             total = vec.add(total, weighted)
             if with_terms and vec.is_finite(weighted):
-                density = _walk_density(cam, t - 2) * end_density * _walk_density(light, s - 2)
+                density = walk_density(cam, t - 2) * end_density * walk_density(light, s - 2)
                 _record_term(terms, seed_sums, depth, weighted, density)
             if depth <= debug_depth and vec.is_finite(weighted):
                 index = strategy_index(s, t)
@@ -373,6 +380,28 @@ def render_pass(scene, seed, sample_start, n_samples, tag, param, light_only, to
                           debug_unweighted, debug_splat_weighted, debug_splat_unweighted, sample_terms, sample_seed)
 
 
+@jit
+def new_workspace():
+    """One thread's scratch for BDPT samples: ``(stack, cam, light, nee, ratios, ones)``.
+
+    The BVH traversal stack, the camera and light subpaths, the one-vertex subpath of
+    next-event estimation, and the density-ratio buffers of :func:`renderer.kernels.bdpt_mis.mis_weight`.
+    """
+    return (new_stack(), new_subpath(), new_subpath(), np.zeros((1, N_FIELDS)), np.zeros(2 * MAX_VERTICES + 2),
+            np.ones(2 * MAX_VERTICES + 2))
+
+
+@jit
+def block_pixels(block, n_blocks, n_pixels):
+    """``(first, end)`` of the flat pixel indices of fixed block ``block`` out of ``n_blocks``.
+
+    A pass loops over blocks in parallel and over a block's pixels in order; each block has
+    its own splat buffer, so the image does not depend on the thread count.
+    """
+    per_block = (n_pixels + n_blocks - 1) // n_blocks
+    return block * per_block, min(n_pixels, (block + 1) * per_block)
+
+
 @parallel_jit
 def _render_pass_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, seed, sample_start,
                           n_samples, tag, param, light_only, total, total_sq, count, block_splats, bad, rays,
@@ -380,20 +409,16 @@ def _render_pass_parallel(mesh, materials, emitters, bvh, lights, camera, max_de
                           debug_splat_unweighted, sample_terms, sample_seed):
     # numba's parallel loops take flat tuples only: the scene is rebuilt inside the loop
     width = camera.width
-    n_pixels = width * camera.height
     n_blocks = block_splats.shape[0]
-    per_block = (n_pixels + n_blocks - 1) // n_blocks
     for b in prange(n_blocks):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        stack = new_stack()
-        cam, light, nee = new_subpath(), new_subpath(), np.zeros((1, N_FIELDS))
-        ratios = np.zeros(2 * MAX_VERTICES + 2)
-        ones = np.ones(2 * MAX_VERTICES + 2)
+        stack, cam, light, nee, ratios, ones = new_workspace()
+        first, end = block_pixels(b, n_blocks, width * camera.height)
         splat = block_splats[b:b + 1]
         splat_weighted, splat_unweighted = debug_splat_weighted[b], debug_splat_unweighted[b]
         with_terms = sample_terms.shape[0] > 0
         no_terms, no_seed = np.zeros((0, 3)), np.zeros(4)
-        for pixel in range(b * per_block, min(n_pixels, (b + 1) * per_block)):
+        for pixel in range(first, end):
             row, col = pixel // width, pixel % width
             for s in range(sample_start, sample_start + n_samples):
                 key = sample_key(seed, pixel, s)

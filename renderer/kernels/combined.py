@@ -35,10 +35,10 @@ from numba import prange
 from misseries.kernels.weights import seed_path_weights
 
 from . import vec
-from .bdpt import _LIGHT_STREAM, _connect, _hit_emitter, _local, _next_event, _to_camera, _walk_density
-from .bdpt_walk import DELTA, MAX_VERTICES, N_FIELDS, camera_subpath, incoming, light_subpath, material, new_subpath, position
+from .bdpt import (LIGHT_STREAM, block_pixels, connect, hit_emitter, local_direction, new_workspace, next_event,
+                   rgb_mean, to_camera, walk_density)
+from .bdpt_walk import DELTA, MAX_VERTICES, camera_subpath, incoming, light_subpath, material, position
 from .bsdf import bsdf_eval
-from .bvh import new_stack
 from .data import KernelScene
 from .jit import jit, parallel_jit
 from .rng import mix64, sample_key
@@ -54,8 +54,8 @@ def _light_to_camera_density(mats, light, s, eye):
     if s < 2:
         return 1.0
     d = vec.normalize(vec.sub(eye, position(light, s - 1)))
-    wi = _local(light, s - 1, d)
-    wo = _local(light, s - 1, incoming(light, s - 1))
+    wi = local_direction(light, s - 1, d)
+    wo = local_direction(light, s - 1, incoming(light, s - 1))
     f = bsdf_eval(mats, material(light, s - 1), wi, wo)
     return (f[0] + f[1] + f[2]) / 3.0 * abs(wo[2])
 
@@ -93,11 +93,6 @@ def _add(images, kind, row, col, value, scale):
 
 
 @jit
-def _mean(rgb):
-    return (rgb[0] + rgb[1] + rgb[2]) / 3.0
-
-
-@jit
 def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag, param, n_bdpt_image, n_bundles,
                     mirror_cam, mirror_light, scratch, camera, splat, seed_weight):
     """One pixel sample into ``camera[kind]`` and ``splat[kind]``; returns ``(rays, dropped)``."""
@@ -105,7 +100,7 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
     cap_cam = MAX_VERTICES if max_depth < 0 else min(MAX_VERTICES, max_depth + 1)
     cap_light = MAX_VERTICES if max_depth < 0 else min(MAX_VERTICES, max_depth)
     n_cam, rays = camera_subpath(scene, key, row, col, cam, cap_cam, stack)
-    n_light, light_rays = light_subpath(scene, mix64(key ^ _LIGHT_STREAM), light, cap_light, stack)
+    n_light, light_rays = light_subpath(scene, mix64(key ^ LIGHT_STREAM), light, cap_light, stack)
     rays += light_rays
     _mirror_flags(cam, n_cam, mirror_cam)
     _mirror_flags(light, n_light, mirror_light)
@@ -122,16 +117,16 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
             end_density = 1.0
             traced = 0
             if t == 1:
-                value, weight, r, c, traced = _to_camera(scene, light, s, cam, stack, ratios, ones, tag, param,
+                value, weight, r, c, traced = to_camera(scene, light, s, cam, stack, ratios, ones, tag, param,
                                                          False)
                 end_density = _light_to_camera_density(mats, light, s, eye)
             elif s == 0:
-                value, weight = _hit_emitter(scene, cam, t, light, ratios, ones, tag, param)
+                value, weight = hit_emitter(scene, cam, t, light, ratios, ones, tag, param)
             elif s == 1:
-                value, weight, traced, end_density = _next_event(scene, cam, t, nee, key, stack, ratios, ones, tag,
+                value, weight, traced, end_density = next_event(scene, cam, t, nee, key, stack, ratios, ones, tag,
                                                                  param)
             else:
-                value, weight, traced, end_density = _connect(scene, light, s, cam, t, stack, ratios, ones, tag,
+                value, weight, traced, end_density = connect(scene, light, s, cam, t, stack, ratios, ones, tag,
                                                               param)
             rays += traced
             if weight <= 0.0:
@@ -142,8 +137,8 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
                 continue
             specular = (t >= 3 and mirror_cam[t - 2]) or (s >= 3 and mirror_light[s - 2])
             kind = SPECULAR if specular else SMOOTH
-            density = _walk_density(cam, t - 2) * end_density * _walk_density(light, s - 2)
-            m = _mean(estimate)
+            density = walk_density(cam, t - 2) * end_density * walk_density(light, s - 2)
+            m = rgb_mean(estimate)
             s_bdpt = m * m * density
             s_bundles = s_bdpt * density * _TWO_PI ** (depth - 1)
             if t == 1:
@@ -157,7 +152,7 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
                 sum_bundles += s_bundles
     w = _seed_weight(sum_bdpt, sum_bundles, n_bdpt_image[row, col], n_bundles, scratch)
     _add(camera, SEED, row, col, sample, w)
-    mean = _mean(sample)
+    mean = rgb_mean(sample)
     seed_weight[row, col, 0] += w * mean
     seed_weight[row, col, 1] += mean
     return rays, dropped
@@ -181,20 +176,16 @@ def combined_pass(scene, seed, start, count, tag, param, n_bdpt_image, n_bundles
 def _combined_pass_parallel(mesh, materials, emitters, bvh, lights, camera_data, max_depth, rr_depth, seed, start,
                             count, tag, param, n_bdpt_image, n_bundles, camera, block_splats, seed_weight, bad, rays):
     width = camera_data.width
-    n_pixels = width * camera_data.height
     n_blocks = block_splats.shape[0]
-    per_block = (n_pixels + n_blocks - 1) // n_blocks
     for b in prange(n_blocks):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera_data, max_depth, rr_depth)
-        stack = new_stack()
-        cam, light, nee = new_subpath(), new_subpath(), np.zeros((1, N_FIELDS))
-        ratios = np.zeros(2 * MAX_VERTICES + 2)
-        ones = np.ones(2 * MAX_VERTICES + 2)
+        stack, cam, light, nee, ratios, ones = new_workspace()
+        first, end = block_pixels(b, n_blocks, width * camera_data.height)
         mirror_cam = np.zeros(MAX_VERTICES, dtype=np.bool_)
         mirror_light = np.zeros(MAX_VERTICES, dtype=np.bool_)
         scratch = (np.zeros((2, 1, 1)), np.zeros((1, 1)), np.zeros(2), np.zeros(1, dtype=np.int64), np.zeros((2, 1)))
         splat = block_splats[b]
-        for pixel in range(b * per_block, min(n_pixels, (b + 1) * per_block)):
+        for pixel in range(first, end):
             row, col = pixel // width, pixel % width
             for s in range(start[pixel], start[pixel] + count[pixel]):
                 key = sample_key(seed, pixel, s)

@@ -1,5 +1,8 @@
 """Bidirectional path tracing as a technique of the render loop (engine: renderer.bdpt.BDPT).
 
+The render's variance image covers every strategy, light tracing's splats included (per-sample
+batches, :meth:`renderer.bdpt.BDPT.variance`).
+
 Options: ``heuristic`` ("power" or "balance"), ``light_only`` (plain light tracing, t = 1),
 ``debug_depth`` and ``debug_strategies`` (a folder: the per-strategy images, weighted and
 unweighted, are written there as EXR when the render ends; ``debug_depth`` defaults to
@@ -9,6 +12,8 @@ unweighted, are written there as EXR when the render ends; ``debug_depth`` defau
 from __future__ import annotations
 
 from pathlib import Path
+
+import numpy as np
 
 from renderer.bdpt import BDPT, DEFAULT_DEBUG_DEPTH
 from renderer.film import Film
@@ -45,6 +50,16 @@ class BDPTTechnique:
         return self.engine.render_pass(film, seed, sample_start, n_samples)
 
     def finish(self, film: Film) -> None:
-        """Write the per-strategy images when a debug folder was given."""
-        if self.debug_folder is not None and self.engine.samples > 0:
-            self.engine.write_strategy_images(self.debug_folder)
+        """Put the variance with splats into the film; write the per-strategy images when asked.
+
+        The film's sample variance becomes :meth:`renderer.bdpt.BDPT.variance` times the count
+        (its sum of squares is set to match), so ``film.variance()`` and the render's
+        ``variance`` cover the light-tracing splats too.
+        """
+        engine = self.engine
+        n = film.count[..., None].astype(np.float64)
+        if engine.samples > 1 and np.all(film.count == engine.samples):
+            camera_mean = film.total / n
+            film.total_sq[...] = n * camera_mean * camera_mean + (n - 1.0) * n * engine.variance()
+        if self.debug_folder is not None and engine.samples > 0:
+            engine.write_strategy_images(self.debug_folder)

@@ -227,3 +227,29 @@ def test_bench_part_prints_its_final_line(capsys):
     assert any(line.startswith("cornell-box") for line in lines)
     with pytest.raises(ValueError, match="unknown scene"):
         bench.run_part("bdpt", ["--scenes", "no-such-scene"])
+
+
+def test_the_variance_image_covers_the_splats():
+    """The render's variance includes light tracing: it matches the spread of independent renders.
+
+    With light tracing alone every estimate is a splat, so a camera-side variance would be 0.
+    ``K`` renders of ``n`` samples: per pixel, the mean of their reported variances estimates
+    the variance of one render's mean, as does the sample variance across the renders. The
+    grey furnace makes the three channels equal, so the summed spread rests on 36 pixels of
+    ``K - 1 = 23`` degrees of freedom each (splats of one light path land on different pixels,
+    so pixels are nearly independent): its log has a standard error of about
+    ``sqrt(2 / (23 * 36)) = 0.05``, the reported side's is smaller still. The bound 0.5 is
+    about 10 standard errors: a false failure has probability far below 1e-6. A variance
+    without the splats gives a log ratio of -inf here and fails.
+    """
+    scene = furnace(albedo=0.6, radiance=1.5, width=6, height=6)
+    renders, spp = 24, 16
+    results = [render(scene, technique="bdpt", spp=spp, seed=100 + k, progress=False, light_only=True)
+               for k in range(renders)]
+    images = np.array([r.image for r in results])
+    reported = np.mean([r.variance for r in results], axis=0)
+    spread = images.var(axis=0, ddof=1)
+    ratio = reported.sum() / spread.sum()
+    assert abs(math.log(ratio)) < 0.5, ratio
+    bdpt = render(scene, technique="bdpt", spp=spp, seed=7, progress=False)
+    assert np.all(bdpt.variance > 0) and np.all(np.isfinite(bdpt.variance))
