@@ -48,6 +48,7 @@ from renderer.patches import Patches, subdivide
 DEFAULT_PATCHES = 25_000
 DEFAULT_LINES = 512
 DEFAULT_EYE_SPP = 16
+DEFAULT_EYE_PER_ITERATION = 4  # eye samples per pixel gathered in one iteration (in rotation)
 DEFAULT_BURN_IN = 16
 DEFAULT_FIRST_SHOT_EYE = 64  # first-shot sample pairs per pixel, shared out over its eye samples
 DEFAULT_FIRST_SHOT_PATCH = 16  # fixed first-shot sample pairs per patch
@@ -183,7 +184,14 @@ class RayBundleIteration:
         Lines per axis of the bundle grid over the bounding disk (``lines^2`` per iteration
         up to the disk's share pi/4).
     eye_spp
-        Fixed primary hits per pixel (jittered, box filter).
+        Fixed primary hits per pixel (stratified, box filter).
+    eye_per_iteration
+        Primary hits per pixel gathered in one iteration (a divisor of ``eye_spp``; default
+        the largest divisor up to 4): iteration n gathers the subset ``k = n (mod m)``,
+        ``m = eye_spp / eye_per_iteration``, so every fixed hit enters the running average
+        equally often. An iteration's noise is shared by the hits of a pixel (they read
+        the same patches), so gathering all of them each time buys little but costs
+        ``eye_spp`` gathers; the rotation keeps the anti-aliasing of all of them.
     burn_in
         Iterations run before the running average starts, so that the first images,
         which lack the longer paths, do not bias it.
@@ -202,13 +210,19 @@ class RayBundleIteration:
 
     def __init__(self, kernel_scene: KernelScene, patches: int | Patches = DEFAULT_PATCHES,
                  max_edge: float | None = None, lines: int = DEFAULT_LINES, eye_spp: int = DEFAULT_EYE_SPP,
-                 burn_in: int = DEFAULT_BURN_IN, incoming_terms: bool = False, first_shot: bool = True,
+                 eye_per_iteration: int | None = None, burn_in: int = DEFAULT_BURN_IN, incoming_terms: bool = False, first_shot: bool = True,
                  first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, first_shot_patch: int = DEFAULT_FIRST_SHOT_PATCH,
                  seed: int = 0):
         start = time.perf_counter()
         self.kernel_scene = kernel_scene
         self.lines = _positive_int("lines", lines)
         self.eye_spp = _positive_int("eye_spp", eye_spp)
+        if eye_per_iteration is None:
+            eye_per_iteration = math.gcd(self.eye_spp, DEFAULT_EYE_PER_ITERATION)
+        self.eye_per_iteration = _positive_int("eye_per_iteration", eye_per_iteration)
+        if self.eye_spp % self.eye_per_iteration:
+            raise ValueError(f"eye_per_iteration: expected a divisor of eye_spp = {self.eye_spp}, "
+                             f"got {eye_per_iteration!r}")
         if isinstance(burn_in, bool) or int(burn_in) != burn_in or burn_in < 0:
             raise ValueError(f"burn_in: expected a non-negative integer, got {burn_in!r}")
         self.burn_in = int(burn_in)
@@ -277,9 +291,14 @@ class RayBundleIteration:
         self.direction = d_next
 
     def step(self) -> np.ndarray:
-        """Run one iteration and return its eye image [H, W, 3] (not added to the average)."""
+        """Run one iteration and return its eye image [H, W, 3] (not added to the average).
+
+        The image is gathered at this iteration's ``eye_per_iteration`` hits per pixel.
+        """
         self._transfer()
-        bundle_gather(self.kernel_scene, self.eye, self.eye_spp, self.density, self.direction, self._frame)
+        stride = self.eye_spp // self.eye_per_iteration
+        bundle_gather(self.kernel_scene, self.eye, self.eye_spp, self.steps % stride, stride, self.density,
+                      self.direction, self._frame)
         frame = self._frame.reshape(self.height, self.width, 3).copy()
         self._advance()
         return frame
@@ -287,7 +306,8 @@ class RayBundleIteration:
     def step_terms(self) -> tuple[np.ndarray, ...]:
         """Run one iteration; per eye sample ``(radiance, w_eye, I_1, I_2)``, each [S, 3].
 
-        Needs ``incoming_terms=True``. Sample ``k`` of pixel ``i`` is row ``i * eye_spp + k``.
+        Needs ``incoming_terms=True``. Sample ``k`` of pixel ``i`` is row ``i * eye_spp + k``;
+        all ``eye_spp`` samples are gathered (the callers weight each sample).
         """
         if self.n_channels != ALL_CHANNELS:
             raise ValueError("step_terms: build the iteration with incoming_terms=True")

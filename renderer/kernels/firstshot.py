@@ -323,13 +323,22 @@ def new_patch_samples(n_patches: int, n_pairs: int) -> PatchLightSamples:
                              np.zeros(n_patches, dtype=np.int8), np.zeros((n_patches, 2, 2, 9)))
 
 
-@parallel_jit
+@jit
 def cache_lambertian(mesh, materials, bundle, samples):
     """Fill ``samples.cached`` for the diffuse patches: eq. 5.5-5.6 for a viewer on either side of the shading normal."""
-    for p in prange(samples.pdf_w.shape[0]):
+    _cache_parallel(mesh, materials, bundle, samples.direction, samples.le_over_pdf, samples.pdf_w,
+                    samples.lambertian, samples.cached)
+
+
+@parallel_jit
+def _cache_parallel(mesh, materials, bundle, direction, le_over_pdf, pdf_w, lambertian, cached):
+    # the arrays come flat and the tuple is rebuilt inside the loop: numba's parallel loops
+    # dropped the writes into the arrays of a tuple argument
+    for p in prange(pdf_w.shape[0]):
         m = mesh.material[bundle.patch_triangle[p]]
         if materials.kind[m] != DIFFUSE:
             continue
+        samples = PatchLightSamples(direction, le_over_pdf, pdf_w, lambertian, cached)
         n_g = (bundle.tri_normal[bundle.patch_triangle[p], 0], bundle.tri_normal[bundle.patch_triangle[p], 1],
                bundle.tri_normal[bundle.patch_triangle[p], 2])
         n_s = (bundle.patch_normal[p, 0], bundle.patch_normal[p, 1], bundle.patch_normal[p, 2])
@@ -340,5 +349,5 @@ def cache_lambertian(mesh, materials, bundle, samples):
                 terms = _reflected_by_samples(materials, m, n_g, frame, side, wi, samples, p)
                 for t in range(3):
                     for c in range(3):
-                        samples.cached[p, side, row, 3 * t + c] = terms[t][c]
-        samples.lambertian[p] = 1
+                        cached[p, side, row, 3 * t + c] = terms[t][c]
+        lambertian[p] = 1

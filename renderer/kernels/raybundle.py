@@ -8,7 +8,8 @@ One iteration of ``docs/raybundle.md`` with global direction ``d``:
    both ways (:func:`transfer_line`). What a patch side receives is *flux* per unit
    solid angle: ``spacing^2 * L`` per line.
 2. :func:`vertex_density` turns the patches' ``flux / area`` into Gouraud vertex values.
-3. :func:`bundle_gather` makes the eye image of the iteration at fixed primary hits.
+3. :func:`bundle_gather` makes the eye image of the iteration at fixed primary hits (all
+   of them, or the subset of this iteration when the engine rotates over them).
 4. :func:`bundle_reflect` reflects the received flux towards the next direction and adds
    the source term: the state the next iteration transfers. The source is the emission
    (the plain iteration) or, with the first shot (:mod:`renderer.kernels.firstshot`), the
@@ -53,6 +54,7 @@ TWO_PI = 2.0 * math.pi
 RADIANCE_CHANNELS = 3
 ALL_CHANNELS = 9  # radiance, I_1, I_2 (RGB each)
 N_CHUNKS = 16  # line rows are split into this many chunks, whatever the thread count
+BLOCK = 256  # patches or pixels per task of a parallel loop (the scene tuple is built once per task)
 
 
 class BundleData(NamedTuple):
@@ -103,6 +105,22 @@ def patch_normals(mesh, patch_triangle, patch_center, tri_normal, patch_normal):
                                   patch_center[p, 0], patch_center[p, 1])
         for c in range(3):
             patch_normal[p, c] = n_s[c]
+
+
+@jit_noalloc
+def radical_inverse_2(k):
+    """The base-2 radical inverse of ``k >= 0``: its binary digits mirrored about the point."""
+    value, scale = 0.0, 0.5
+    while k > 0:
+        value += scale * (k & 1)
+        k >>= 1
+        scale *= 0.5
+    return value
+
+
+@jit_noalloc
+def _n_blocks(n):
+    return (n + BLOCK - 1) // BLOCK
 
 
 @jit_noalloc
@@ -275,10 +293,12 @@ def bundle_reflect(scene, bundle, source, flux, d_in, d_out, state):
 @parallel_jit
 def _reflect_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, source, flux, d_in,
                       d_out, state):
-    # numba's parallel loops take flat tuples only: the scene is rebuilt inside the loop
-    for p in prange(state.shape[0]):
+    # numba's parallel loops take flat tuples only: the scene is rebuilt once per block
+    n = state.shape[0]
+    for block in prange(_n_blocks(n)):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, p)
+        for p in range(block * BLOCK, min(n, (block + 1) * BLOCK)):
+            _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, p)
 
 
 @jit_noalloc
@@ -361,27 +381,35 @@ def _interpolate(eye, s, density, side, first):
 
 
 @jit
-def bundle_gather(scene, eye, eye_spp, density, d_in, image):
-    """The eye image of one iteration: ``image[pixel]`` = mean of its ``eye_spp`` samples."""
+def bundle_gather(scene, eye, eye_spp, first, stride, density, d_in, image):
+    """The eye image of one iteration: ``image[pixel]`` = mean of the pixel's samples ``first, first + stride, ...``.
+
+    ``stride = 1, first = 0`` gathers all ``eye_spp`` samples; a larger ``stride`` gathers
+    the subset ``k = first (mod stride)`` of them (the engine rotates ``first``).
+    """
     _gather_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
-        scene.max_depth, scene.rr_depth, eye, eye_spp, density, d_in, image)
+        scene.max_depth, scene.rr_depth, eye, eye_spp, first, stride, density, d_in, image)
 
 
 @parallel_jit
-def _gather_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, eye, eye_spp, density, d_in,
-                     image):
-    for pixel in prange(image.shape[0]):
+def _gather_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, eye, eye_spp, first, stride,
+                     density, d_in, image):
+    n = image.shape[0]
+    for block in prange(_n_blocks(n)):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        _gather_pixel(scene, eye, eye_spp, density, d_in, image, pixel)
+        for pixel in range(block * BLOCK, min(n, (block + 1) * BLOCK)):
+            _gather_pixel(scene, eye, eye_spp, first, stride, density, d_in, image, pixel)
 
 
 @jit_noalloc
-def _gather_pixel(scene, eye, eye_spp, density, d_in, image, pixel):
+def _gather_pixel(scene, eye, eye_spp, first, stride, density, d_in, image, pixel):
     total = (0.0, 0.0, 0.0)
-    for s in range(pixel * eye_spp, (pixel + 1) * eye_spp):
+    count = 0
+    for s in range(pixel * eye_spp + first, (pixel + 1) * eye_spp, stride):
         total = vec.add(total, gather_sample(scene, eye, s, density, d_in)[0])
+        count += 1
     for c in range(3):
-        image[pixel, c] = total[c] / eye_spp
+        image[pixel, c] = total[c] / count
 
 
 @jit
@@ -394,9 +422,11 @@ def bundle_gather_terms(scene, eye, density, d_in, radiance, w_eye, incoming_rw,
 @parallel_jit
 def _gather_terms_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, eye, density, d_in,
                            radiance, w_eye, incoming_rw, incoming_rb):
-    for s in prange(radiance.shape[0]):
+    n = radiance.shape[0]
+    for block in prange(_n_blocks(n)):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        _store_terms(gather_sample(scene, eye, s, density, d_in), s, radiance, w_eye, incoming_rw, incoming_rb)
+        for s in range(block * BLOCK, min(n, (block + 1) * BLOCK)):
+            _store_terms(gather_sample(scene, eye, s, density, d_in), s, radiance, w_eye, incoming_rw, incoming_rb)
 
 
 @jit_noalloc
@@ -412,10 +442,16 @@ def _store_terms(terms, s, radiance, w_eye, incoming_rw, incoming_rb):
 @jit
 def find_eye_samples(scene, bundle, eye_spp, seed, patch, triangle, side, vertex, vertex_weight,
                      normal_g, normal_s, to_eye, emission, position):
-    """Trace the fixed primary rays: ``eye_spp`` jittered samples per pixel, row-major.
+    """Trace the fixed primary rays: ``eye_spp`` samples per pixel, row-major.
 
-    The jitter of sample k of pixel i is ``uniform(sample_key(seed, i, k), 0 / 1)``. A
-    sample on the back of a one-sided surface, or seeing nothing, gets ``patch = -1``.
+    The samples of pixel i are the Hammersley points ``(k / K, radical_inverse_2(k))``,
+    k < K = eye_spp, shifted modulo 1 by a uniform ``(u, v)`` drawn from
+    ``sample_key(seed, i, 0)``: each point alone is uniform on the pixel (so every sample is
+    unbiased), and both projections stay evenly spaced, so edges along the image axes (a
+    lamp seen edge-on is a strip a pixel high) are stratified K-fold; every ``m``-th sample
+    (``m`` a power of two dividing K) is again such a set, which the iteration's rotating
+    subsets of eye samples use. A sample on the back of a one-sided surface, or seeing
+    nothing, gets ``patch = -1``.
     """
     _eye_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
         scene.max_depth, scene.rr_depth, bundle, eye_spp, seed, patch, triangle, side, vertex, vertex_weight, normal_g, normal_s,
@@ -429,17 +465,19 @@ def _eye_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
         stack = new_stack()
         for k in range(eye_spp):
-            _eye_sample(scene, bundle, pixel, k, pixel * eye_spp + k, seed, stack, patch, triangle, side, vertex,
+            _eye_sample(scene, bundle, pixel, k, eye_spp, pixel * eye_spp + k, seed, stack, patch, triangle, side, vertex,
                         vertex_weight, normal_g, normal_s, to_eye, emission, position)
 
 
 @jit
-def _eye_sample(scene, bundle, pixel, k, s, seed, stack, patch, triangle, side, vertex, vertex_weight,
+def _eye_sample(scene, bundle, pixel, k, eye_spp, s, seed, stack, patch, triangle, side, vertex, vertex_weight,
                 normal_g, normal_s, to_eye, emission, position):
     """Row ``s`` of the eye samples: sample ``k`` of ``pixel``."""
     cam, mesh = scene.camera, scene.mesh
-    key = sample_key(seed, pixel, k)
-    o, d = generate_ray(cam, pixel // cam.width, pixel % cam.width, uniform(key, 0), uniform(key, 1))
+    key = sample_key(seed, pixel, 0)
+    u = uniform(key, 0) + k / eye_spp
+    v = uniform(key, 1) + radical_inverse_2(k)
+    o, d = generate_ray(cam, pixel // cam.width, pixel % cam.width, u - math.floor(u), v - math.floor(v))
     tri, _, b1, b2 = closest_hit(scene.bvh, o, d, 0.0, np.inf, stack)
     patch[s] = -1
     triangle[s] = max(tri, 0)

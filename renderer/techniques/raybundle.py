@@ -9,8 +9,9 @@ instead (``docs/raybundle.md``).
 
 Options: ``patches`` (target count, default 25,000), ``max_edge`` (instead of a count),
 ``lines`` (lines per axis, default 512), ``eye_spp`` (fixed primary hits per pixel,
-default 16), ``burn_in`` (iterations before averaging, default 16), ``first_shot`` (direct
-light by light sampling, once; default 1, 0 for the plain iteration), ``first_shot_eye`` and
+default 16), ``eye_per_iteration`` (of them gathered per iteration, in rotation; default 4),
+``burn_in`` (iterations before averaging, default 16), ``first_shot`` (direct light by light
+sampling, once; default 1, 0 for the plain iteration), ``first_shot_eye`` and
 ``first_shot_patch`` (its sample pairs per pixel and per patch, default 64 and 16).
 """
 
@@ -22,7 +23,7 @@ from renderer.raybundle import RayBundleIteration
 from renderer.render import register_technique
 from renderer.scene.model import Scene
 
-_OPTIONS = ("patches", "max_edge", "lines", "eye_spp", "burn_in", "first_shot", "first_shot_eye", "first_shot_patch")
+_OPTIONS = ("patches", "max_edge", "lines", "eye_spp", "eye_per_iteration", "burn_in", "first_shot", "first_shot_eye", "first_shot_patch")
 
 
 @register_technique("raybundle")

@@ -208,6 +208,25 @@ def test_first_shot_source_has_the_expectation_of_the_plain_first_bounce(one_thr
     assert np.all(sources.mean(axis=0) > 10.0 * stderr)
 
 
+def test_first_shot_of_diffuse_patches_is_cached_and_equals_the_sum_over_its_samples():
+    # diffuse patches send their first shot from sums made once (it does not depend on the
+    # viewer beyond its side); the cache must be filled, on both sides of a two-sided
+    # material, and give what the per-sample sum gives towards any direction
+    scene = scene_of_quads([box_quads(1.0, inward=True), box_quads(0.15, inward=False)], [True, True])
+    kernel_scene, _ = prepare_scene(scene)
+    engine = RayBundleIteration(kernel_scene, patches=300, lines=2, eye_spp=1, burn_in=0, first_shot_patch=4)
+    assert np.all(engine.source.lambertian == 1)
+    per_sample = engine.source._replace(lambertian=np.zeros_like(engine.source.lambertian))
+    flux = np.random.default_rng(4).random(engine.state.shape)
+    for seed in range(4):
+        d_in, d_out = iteration_direction(seed, 0)[0], iteration_direction(seed, 1)[0]
+        cached, summed = np.zeros_like(engine.state), np.zeros_like(engine.state)
+        bundle_reflect(kernel_scene, engine.bundle, engine.source, flux, d_in, d_out, cached)
+        bundle_reflect(kernel_scene, engine.bundle, per_sample, flux, d_in, d_out, summed)
+        assert summed[:, :, :3].max() > 0.0
+        np.testing.assert_allclose(cached, summed, rtol=1e-12, atol=1e-300)
+
+
 def test_image_does_not_depend_on_the_thread_count():
     kernel_scene, _ = prepare_scene(scene_of_quads([box_quads(1.0, inward=True), box_quads(0.4, inward=False)],
                                            [True, False]))
