@@ -4,10 +4,12 @@ The variance functional ``V(N)`` of a combination (:mod:`~misseries.allocation.v
 from a :class:`PathTable` that is an exact enumeration or a reweighted pilot), the
 measured cost of a sample (:mod:`~misseries.allocation.costs`), solvers for the budget
 problem ``min V(N)`` subject to ``sum c_i N_i = C`` (:mod:`~misseries.allocation.solvers`),
-and two-phase estimation, pilot then main run (:mod:`~misseries.allocation.two_phase`).
+two-phase estimation, pilot then main run (:mod:`~misseries.allocation.two_phase`), and
+the pilot's own estimate joined to the main run's (:mod:`~misseries.allocation.pilot_reuse`).
 """
 
 from misseries.allocation.costs import Costs, measure_costs
+from misseries.allocation.pilot_reuse import PilotEstimate, pilot_estimate, pilot_weight, reuse_pilot
 from misseries.allocation.result import AllocationResult, MainRun
 from misseries.allocation.solvers import (
     METHODS,
@@ -43,6 +45,7 @@ __all__ = [
     "MainRun",
     "PathLevelBalance",
     "PathTable",
+    "PilotEstimate",
     "PerTermBalance",
     "PerTermPower",
     "PrefixBalance",
@@ -55,7 +58,10 @@ __all__ = [
     "kkt_residual",
     "measure_costs",
     "pilot_counts",
+    "pilot_estimate",
+    "pilot_weight",
     "project_to_simplex",
+    "reuse_pilot",
     "round_counts",
     "solve",
     "two_phase",

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from misseries.allocation.costs import Costs
+from misseries.allocation.pilot_reuse import PilotEstimate
 from misseries.allocation.solvers import Allocation
 
 
@@ -32,9 +33,11 @@ class AllocationResult:
 
     ``counts`` are the integer samples the main run drew per technique;
     ``predicted_variance`` is the variance functional at those counts (from the pilot),
-    ``measured_variance`` the main run's own variance estimate. ``efficiency`` is
-    ``1 / (measured variance x seconds)`` with the seconds of the whole two-phase run
-    (costs, pilot, solver and main run); ``main_efficiency`` counts the main run only.
+    ``measured_variance`` the main run's own variance estimate. ``pilot_estimate`` is the
+    pilot's own estimate and its weight in the result (eq. (A.11); weight zero when it is
+    not combined). ``value`` and ``variance`` are the combined estimate, ``efficiency``
+    its ``1 / (variance x seconds)`` with the seconds of the whole two-phase run (costs,
+    pilot, solver and main run); ``main_efficiency`` is the main run's alone.
     """
 
     technique_names: tuple[str, ...]
@@ -43,6 +46,7 @@ class AllocationResult:
     counts: np.ndarray
     predicted_variance: float
     main: MainRun
+    pilot_estimate: PilotEstimate
     weighting: str
     pilot_size: int
     pilot_source: str
@@ -53,13 +57,18 @@ class AllocationResult:
 
     @property
     def value(self) -> float:
-        """The main run's estimate."""
-        return self.main.value
+        """The estimate: the main run's, combined with the pilot's (eq. (A.11))."""
+        return self.pilot_estimate.combine(self.main.value, self.main.variance)[0]
+
+    @property
+    def variance(self) -> float:
+        """The estimated variance of :attr:`value` (eq. (A.12))."""
+        return self.pilot_estimate.combine(self.main.value, self.main.variance)[1]
 
     @property
     def standard_error(self) -> float:
-        """Square root of the measured variance."""
-        return float(np.sqrt(self.main.variance))
+        """Square root of :attr:`variance`."""
+        return float(np.sqrt(self.variance))
 
     @property
     def measured_variance(self) -> float:
@@ -68,8 +77,8 @@ class AllocationResult:
 
     @property
     def efficiency(self) -> float:
-        """``1 / (variance x seconds)`` over the whole two-phase run."""
-        return _efficiency(self.main.variance, self.total_seconds)
+        """``1 / (variance x seconds)`` of the estimate over the whole two-phase run."""
+        return _efficiency(self.variance, self.total_seconds)
 
     @property
     def main_efficiency(self) -> float:
@@ -99,10 +108,20 @@ class AllocationResult:
             "-" * len(header),
             f"predicted variance {self.predicted_variance:.4g}  measured {self.measured_variance:.4g}  "
             f"(measured / predicted {ratio:.3f})  KKT residual {self.allocation.kkt_residual:.1e}",
+            self._pilot_line(),
             f"estimate {self.value:.6g} +- {self.standard_error:.2g}  time {self.total_seconds:.3g} s "
             f"(main {self.main.seconds:.3g} s)  efficiency {self.efficiency:.4g} (main run {self.main_efficiency:.4g})",
         ]
         return "\n".join(lines)
+
+    def _pilot_line(self) -> str:
+        pilot = self.pilot_estimate
+        if pilot.weight == 0.0:
+            return f"pilot estimate {pilot.note}"
+        return (
+            f"pilot estimate {pilot.value:.6g} +- {np.sqrt(pilot.variance):.2g}, weight {pilot.weight:.3g}; "
+            f"main run {self.main.value:.6g} +- {np.sqrt(self.main.variance):.2g}, weight {1 - pilot.weight:.3g}"
+        )
 
     def __str__(self) -> str:
         return self.table()

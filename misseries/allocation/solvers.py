@@ -143,6 +143,7 @@ POLISH_KKT = 1e-7
 
 
 COARSE_GRID_POINTS = 300
+COARSE_GRID_RESOLUTION = 24
 
 
 def _default_starts(problem: AllocationProblem) -> list[np.ndarray]:
@@ -151,13 +152,15 @@ def _default_starts(problem: AllocationProblem) -> list[np.ndarray]:
     The variance is not convex in the shares in general (a generated three-technique
     problem had a local minimum at a vertex six times worse than the global one), so a
     local method started only from equal shares can stop far from the optimum. The coarse
-    lattice (at most :data:`COARSE_GRID_POINTS` points) puts a second start in the right
-    basin; the better of the two local optima is returned.
+    lattice puts a second start in the right basin; the better of the two local optima is
+    returned. Its step is ``1 / COARSE_GRID_RESOLUTION``, coarser where that would take
+    more than :data:`COARSE_GRID_POINTS` points: the lattice only picks the basin, and it
+    is evaluated inside a timed budget (two-phase estimation), so it is kept small.
     """
     equal = _initial_shares(problem, None)
     n = problem.technique_count
     resolution = 1
-    while math.comb(resolution + 1 + n - 1, n - 1) <= COARSE_GRID_POINTS:
+    while resolution < COARSE_GRID_RESOLUTION and math.comb(resolution + 1 + n - 1, n - 1) <= COARSE_GRID_POINTS:
         resolution += 1
     try:
         coarse, _ = _grid(problem, resolution)

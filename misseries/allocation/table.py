@@ -42,6 +42,10 @@ class PathTable:
         For ``source="technique"``, the index of the pilot technique.
     lengths : array of int (M,), optional
         Levels of each path (the core's ``PathBatch.length``); ``J`` for all by default.
+    pilot_counts : array of int (n,), optional
+        For a pilot, how many of its paths each technique drew, stacked technique 0's
+        first (:meth:`from_pilot` sets it); ``None`` for an exact table. With it the
+        pilot is also an estimate of the series (:mod:`~misseries.allocation.pilot_reuse`).
     """
 
     contributions: np.ndarray
@@ -50,6 +54,7 @@ class PathTable:
     source: str = "exact"
     source_technique: int | None = None
     lengths: np.ndarray | None = None
+    pilot_counts: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         contributions = _as_float_array(self.contributions, "contributions", ndim=2)
@@ -92,6 +97,13 @@ class PathTable:
             if np.any(contributions[np.arange(j)[None, :] >= lengths[:, None]] != 0):
                 raise ValueError("contributions: expected zeros beyond each path's length")
         object.__setattr__(self, "lengths", lengths.astype(np.int64))
+        if self.pilot_counts is not None:
+            counts = np.asarray(self.pilot_counts)
+            if counts.shape != (n,) or counts.dtype.kind not in "iu" or np.any(counts < 0) or counts.sum() != m:
+                raise ValueError(
+                    f"pilot_counts: expected {n} non-negative integers summing to the {m} paths, got {self.pilot_counts}"
+                )
+            object.__setattr__(self, "pilot_counts", counts.astype(np.int64))
         object.__setattr__(self, "contributions", contributions)
         object.__setattr__(self, "prefix_pdf", prefix_pdf)
         object.__setattr__(self, "path_weight", path_weight)
@@ -110,6 +122,13 @@ class PathTable:
     def level_count(self) -> int:
         """Number of levels ``J`` (the longest path)."""
         return self.prefix_pdf.shape[2]
+
+    @property
+    def owners(self) -> np.ndarray | None:
+        """The technique that drew each pilot path (``None`` for an exact table)."""
+        if self.pilot_counts is None:
+            return None
+        return np.repeat(np.arange(self.technique_count), self.pilot_counts)
 
     def describe_source(self) -> str:
         """How the paths were obtained, in words (for result tables)."""
@@ -152,8 +171,8 @@ class PathTable:
         path_weight = path_pdf / (total * mixture_pdf)
         drawn_by = np.flatnonzero(counts)
         if drawn_by.size == 1:
-            return cls(contributions, prefix_pdf, path_weight, "technique", int(drawn_by[0]), lengths)
-        return cls(contributions, prefix_pdf, path_weight, "mixture", None, lengths)
+            return cls(contributions, prefix_pdf, path_weight, "technique", int(drawn_by[0]), lengths, counts)
+        return cls(contributions, prefix_pdf, path_weight, "mixture", None, lengths, counts)
 
 
 def _as_float_array(value, name: str, ndim: int) -> np.ndarray:

@@ -10,8 +10,13 @@ Calling protocol (docs/allocation.md):
    :class:`~misseries.allocation.table.PathTable` reweighted to every technique.
 3. Allocation: the variance functional of the table minimised under the budget that is
    left after steps 1-2 (a budget always includes them), rounded to integers.
-4. Main run with those counts, on fresh random numbers; the pilot paths are not reused,
-   because the counts depend on them.
+4. Main run with those counts, on fresh random numbers.
+5. Pilot reuse (unless ``combine_pilot=False``): the pilot's own estimate joins the main
+   run's with a weight fixed before the pilot's values are seen, its share of the
+   planned work, which keeps the combination unbiased
+   (:mod:`~misseries.allocation.pilot_reuse`, eqs. (A.11)-(A.13)). The pilot table's
+   terms and densities must then be the main run's; a pilot from one technique is not
+   combined.
 
 Anything that implements :class:`TwoPhaseSource` can be estimated this way: the core's
 series estimator (:mod:`misseries.allocation.series`) and a renderer alike.
@@ -27,6 +32,7 @@ from typing import Protocol
 import numpy as np
 
 from misseries.allocation.costs import Costs, measure_costs
+from misseries.allocation.pilot_reuse import PilotEstimate, reuse_pilot
 from misseries.allocation.result import AllocationResult, MainRun
 from misseries.allocation.solvers import AllocationProblem, round_counts, solve
 from misseries.allocation.table import PathTable
@@ -119,8 +125,13 @@ def two_phase(
     method: str = "slsqp",
     minimum_share: float = 0.0,
     seed=None,
+    combine_pilot: bool = True,
 ) -> AllocationResult:
-    """Pilot, allocate, main run (see the module's protocol); returns an :class:`AllocationResult`."""
+    """Pilot, allocate, main run, combine (see the module's protocol); returns an :class:`AllocationResult`.
+
+    ``combine_pilot=False`` leaves the pilot out of the estimate (step 5), e.g. for a
+    source whose pilot table only approximates its main run.
+    """
     clock = budget.clock
     started = clock()
     names = tuple(source.technique_names)
@@ -136,6 +147,10 @@ def two_phase(
         table = source.pilot(per_technique, pilot_seed)
     pilot_seconds = clock() - pilot_started
     functional = VarianceFunctional(table, source.weighting)
+    if combine_pilot:
+        pilot_part = reuse_pilot(functional, costs.per_sample, budget.amount)
+    else:
+        pilot_part = PilotEstimate.unused("not combined (combine_pilot=False)")
     remaining = _remaining_budget(budget, costs, per_technique, clock() - started)
     allocation = solve(AllocationProblem(functional, costs.per_sample, remaining, minimum_share), method)
     remaining = _remaining_budget(budget, costs, per_technique, clock() - started)
@@ -151,6 +166,7 @@ def two_phase(
         counts=counts,
         predicted_variance=float(predicted),
         main=main,
+        pilot_estimate=pilot_part,
         weighting=source.weighting.name,
         pilot_size=int(pilot_size),
         pilot_source=table.describe_source(),

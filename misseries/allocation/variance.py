@@ -64,6 +64,7 @@ class VarianceFunctional:
                 raise ValueError(f"groups: expected {table.path_count} non-negative integers, got shape {groups.shape}")
             self._groups = groups.astype(np.int64)
         self._group_count = int(self._groups.max()) + 1
+        self._normalised_weight = self._normalise(table.path_weight)
         self._nonzero = table.contributions != 0
         if isinstance(self.weighting, ScaledFactorWeighting):
             # Only the (path, level) entries with L_j != 0 matter: keep them as flat arrays.
@@ -110,6 +111,15 @@ class VarianceFunctional:
         variances = self._variance_per_technique(self._contributions_at(counts))
         return np.where(counts > 0, variances, 0.0)
 
+    def path_contributions(self, counts) -> np.ndarray:
+        """``Y[i, m]``: what path ``m`` contributes had technique ``i`` drawn it, at ``counts``.
+
+        The per-sample estimate of eq. (3.1) of docs/theory.md, zero where technique
+        ``i`` cannot draw the path or has count zero. Raises :class:`UncoveredError` where
+        the counts leave a non-zero contribution uncovered.
+        """
+        return self._contributions_at(self._check_counts(counts))
+
     def _check_counts(self, counts) -> np.ndarray:
         counts = np.asarray(counts, dtype=np.float64)
         if counts.shape != (self.technique_count,):
@@ -132,8 +142,7 @@ class VarianceFunctional:
         power = 2.0 * beta - 1.0
         with np.errstate(divide="ignore"):
             multiplier = np.where(counts > 0, counts**power, 0.0)
-        weight = self.table.path_weight
-        variances = self._covariance(weight, reduced, reduced)
+        variances = self._covariance(reduced, reduced)
         value = float(np.dot(multiplier, variances))
         if not with_gradient:
             return value, None
@@ -143,7 +152,7 @@ class VarianceFunctional:
         for k in range(self.technique_count):
             share = self._factor[k] * inverse  # g_kj / D_j
             derivative = -scale_derivative[k] * self._per_path(level_terms * share)  # dZ_i/dN_k
-            gradient[k] += 2.0 * np.dot(multiplier, self._covariance(weight, reduced, derivative))
+            gradient[k] += 2.0 * np.dot(multiplier, self._covariance(reduced, derivative))
         return value, gradient
 
     def _per_path(self, entries: np.ndarray) -> np.ndarray:
@@ -185,7 +194,7 @@ class VarianceFunctional:
         return terms.sum(axis=2)  # Y_im
 
     def _variance_per_technique(self, contributions: np.ndarray) -> np.ndarray:
-        return self._covariance(self.table.path_weight, contributions, contributions)
+        return self._covariance(contributions, contributions)
 
     def _finite_difference_gradient(self, counts: np.ndarray) -> np.ndarray:
         gradient = np.empty_like(counts)
@@ -200,26 +209,38 @@ class VarianceFunctional:
             gradient[k] = (self._general_value(up) - value_down) / (up[k] - down[k])
         return gradient
 
-    def _covariance(self, weight: np.ndarray, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """Per technique, the sum over groups of the covariance of ``left`` and ``right``.
+    def _normalise(self, weight: np.ndarray) -> np.ndarray:
+        """The table's weights divided by their sum per technique and group (eq. (A.4)).
 
-        The table's weights are normalised per technique and group (eq. (A.4)): exact
-        tables already sum to one; for a pilot the self-normalised estimate is never
-        negative, unlike ``E[X^2] - E[X]^2`` from two independent estimates. The centred
-        sum keeps the exact case free of cancellation.
+        Exact tables already sum to one; for a pilot this is the self-normalised
+        estimate, whose variances are never negative, unlike ``E[X^2] - E[X]^2`` from two
+        independent estimates. The weights do not depend on the counts, so this is done once.
         """
         groups = self._groups
-        n = weight.shape[0]
-        total = np.zeros(n)
-        for i in range(n):
+        normalised = np.empty_like(weight)
+        for i in range(weight.shape[0]):
             mass = np.bincount(groups, weight[i], self._group_count)
             seen = mass > 0
-            scale = np.where(seen, 1.0 / np.where(seen, mass, 1.0), 0.0)[groups]
-            normalised = weight[i] * scale
-            mean_left = np.bincount(groups, normalised * left[i], self._group_count)
-            mean_right = np.bincount(groups, normalised * right[i], self._group_count)
-            centred = normalised * (left[i] - mean_left[groups]) * (right[i] - mean_right[groups])
-            total[i] = centred.sum()
+            normalised[i] = weight[i] * np.where(seen, 1.0 / np.where(seen, mass, 1.0), 0.0)[groups]
+        return normalised
+
+    def _covariance(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """Per technique, the sum over groups of the covariance of ``left`` and ``right``.
+
+        Expectations use the table's weights normalised once (:meth:`_normalise`); the
+        centred sum keeps the exact case free of cancellation.
+        """
+        normalised = self._normalised_weight
+        if self._group_count == 1:
+            centred_left = left - np.einsum("im,im->i", normalised, left)[:, None]
+            centred_right = right - np.einsum("im,im->i", normalised, right)[:, None]
+            return np.einsum("im,im,im->i", normalised, centred_left, centred_right)
+        groups = self._groups
+        total = np.zeros(left.shape[0])
+        for i in range(left.shape[0]):
+            mean_left = np.bincount(groups, normalised[i] * left[i], self._group_count)
+            mean_right = np.bincount(groups, normalised[i] * right[i], self._group_count)
+            total[i] = np.sum(normalised[i] * (left[i] - mean_left[groups]) * (right[i] - mean_right[groups]))
         return total
 
 

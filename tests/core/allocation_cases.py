@@ -120,8 +120,24 @@ class DiscreteSeries:
                 weight[i, m] = self.path_probability(i, path)
         return PathTable(contributions, pdf, weight)
 
-    def per_term_balance_variance(self, counts) -> float:
-        """Exact variance of the per-term balance combination, from the definitions."""
+    def per_term_balance_contribution(self, i: int, path: tuple, counts) -> float:
+        """``Y_i(path)`` of the per-term balance combination with ``counts``, from the definitions.
+
+        Zero at levels technique ``i`` cannot reach (its weight there is zero).
+        """
+        value = 0.0
+        for j in range(1, len(path) + 1):
+            prefix = path[:j]
+            if self.term[prefix] == 0 or self.prefix_pdf(i, prefix) == 0:
+                continue
+            mixture = sum(counts[k] * self.prefix_pdf(k, prefix) for k in range(self.technique_count))
+            weight = counts[i] * self.prefix_pdf(i, prefix) / mixture
+            value += weight * self.term[prefix] / self.prefix_pdf(i, prefix)
+        return value
+
+    def per_term_balance_moments(self, counts) -> tuple[float, float]:
+        """Exact mean and variance of the per-term balance combination with ``counts``."""
+        total_mean = 0.0
         total = 0.0
         for i in range(self.technique_count):
             if counts[i] == 0:
@@ -132,18 +148,31 @@ class DiscreteSeries:
                 probability = self.path_probability(i, path)
                 if probability == 0:
                     continue
-                value = 0.0
-                for j in range(1, len(path) + 1):
-                    prefix = path[:j]
-                    if self.term[prefix] == 0:
-                        continue
-                    mixture = sum(counts[k] * self.prefix_pdf(k, prefix) for k in range(self.technique_count))
-                    weight = counts[i] * self.prefix_pdf(i, prefix) / mixture
-                    value += weight * self.term[prefix] / self.prefix_pdf(i, prefix)
+                value = self.per_term_balance_contribution(i, path, counts)
                 mean += probability * value
                 second += probability * value**2
+            total_mean += mean
             total += (second - mean**2) / counts[i]
-        return total
+        return total_mean, total
+
+    def per_term_balance_variance(self, counts) -> float:
+        """Exact variance of the per-term balance combination, from the definitions."""
+        return self.per_term_balance_moments(counts)[1]
+
+    def pilot_table(self, drawn, pilot_counts) -> PathTable:
+        """Table of a pilot that drew the paths ``drawn`` (technique 0's first), as a source builds it."""
+        contributions = np.zeros((len(drawn), self.depth))
+        pdf = np.ones((self.technique_count, len(drawn), self.depth))
+        path_pdf = np.zeros((self.technique_count, len(drawn)))
+        for m, path in enumerate(drawn):
+            for j in range(1, len(path) + 1):
+                contributions[m, j - 1] = self.term[path[:j]]
+                for i in range(self.technique_count):
+                    pdf[i, m, j - 1] = self.prefix_pdf(i, path[:j])
+            for i in range(self.technique_count):
+                path_pdf[i, m] = self.path_probability(i, path)
+        lengths = np.array([len(path) for path in drawn], dtype=np.int64)
+        return PathTable.from_pilot(contributions, pdf, path_pdf, pilot_counts, lengths=lengths)
 
     def expected_value(self) -> float:
         """The series' exact value ``sum_j sum L_j``."""
