@@ -91,3 +91,25 @@ def test_speed_part_runs_end_to_end_without_mitsuba(capsys):
     assert lines[-1] == "pt_speed_ratio=nan"
     row = next(line for line in lines if line.startswith("# scene=cornell-box"))
     assert "triangles=36" in row and "relmse=" in row and "samples_per_second=" in row
+
+
+def test_combined_part_runs_small_and_ends_with_its_final_line(capsys):
+    """``renderer bench combined`` end to end on one tiny film: the final line's keys and values."""
+    argv = ["--scenes", "cornell-box", "--binning", "8", "--seconds", "0.1", "--no-mitsuba", "--weights", "prefix",
+            "--patches", "100", "--lines", "16"]
+    figures = bench.run_part("combined", argv)
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    pairs = [item.split("=") for item in last.split(" ")]
+    assert all(len(pair) == 2 and pair[0].isidentifier() for pair in pairs), last
+    keys = [key for key, _ in pairs]
+    assert keys[0] == "combined_vs_best_single"
+    expected = {"cornell_box_vs_best_single", "cornell_box_vs_bdpt", "cornell_box_vs_raybundle", "cornell_box_vs_path",
+                "cornell_box_setup_seconds", "cornell_box_pilot_seconds"}
+    assert expected <= set(keys) and "cornell_box_vs_mitsuba" not in keys, keys
+    values = {key: float(value) for key, value in pairs}
+    assert all(math.isfinite(v) and v > 0 for v in values.values()), values
+    assert values["combined_vs_best_single"] == pytest.approx(figures["combined_vs_best_single"], rel=1e-5)
+    ratio = max(values["cornell_box_vs_bdpt"], values["cornell_box_vs_raybundle"])
+    assert values["combined_vs_best_single"] == pytest.approx(ratio, rel=1e-5)
+    with pytest.raises(ValueError, match="--binning"):
+        bench.run_part("combined", ["--binning", "0", "--no-mitsuba"])

@@ -1,0 +1,97 @@
+"""The combined renderer (prefix weights) against Mitsuba 3's reference of cornell-glossy.
+
+cornell-glossy has an ideal-mirror box: the box itself (seen through the mirror) and the
+light it throws on the walls are paths with a mirror bounce, BDPT's specular class, which ray
+bundles never make. The combined image ``beta P + (1 - beta) (D + w S + (1 - w) R)``
+(docs/combined.md, eq. (C.1) and (C.6)) must agree with the reference, and two wrong images
+built from the same renders must not:
+
+* **specular class dropped**: ``D`` left out (a combination that forgets the paths only BDPT
+  makes);
+* **specular class weighted like the smooth one**: ``w D`` instead of ``D``, so the weights of
+  the techniques that can make a mirror path sum to ``w < 1`` (giving the ray bundles a share
+  of paths they cannot make).
+
+The film is 4 x 4 times smaller than the reference's (its pixels are exactly the reference's
+4 x 4 means, box filter). Error bars come from ``RENDERS`` independent renders (seeds 0, 1,
+...; each with its own pilot, allocation and main run; given costs make the allocation
+reproducible and give the ray bundles a large share), so the variance of the mean image is
+the renders' spread over their count, splats and ray-bundle correlations included.
+
+The check is :func:`renderer.validation.compare_to_reference`. Pixels: a Sidak z-test at
+family level 0.01 over all pixel-channels must pass on 99% of the pixels; each pixel's
+variance is the larger of its own and its 9 x 9 neighbourhood's mean (hundreds of degrees of
+freedom), so more than 1% failing is out of reach for a correct image. Blocks: every 16 x 16
+block within the Student-t threshold of ``RENDERS - 1 = 7`` degrees of freedom (a block's
+variance rests on the 8 renders alone) at Sidak family level 1e-6 over the 48
+block-channels: a correct image fails with probability below 1e-6.
+
+The ray bundles converge to their patch-discretized answer, not the exact one, so the
+combined image carries their share times that floor as a bias (docs/combined.md, Limits):
+measured at CI scale (4 rounds), max |block z| 10.3 for the right image against 109 and 31 for
+the wrong ones, which also fail the pixel test (85% and 98% of the pixels passing). CI scale
+runs about 25 s.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from renderer.bench.raybundle import downsampled
+from renderer.combined import CombinedRenderer
+from renderer.kernels.combined import SPECULAR
+from renderer.kernels.data import prepare_scene
+from renderer.scene.builtin import load_builtin, meta, reference
+from renderer.validation import compare_to_reference
+from tests.conftest import long_scale
+
+NAME = "cornell-glossy"
+BINNING = 4
+RENDERS = 8
+OPTIONS = dict(patches=600, lines=64, eye_spp=4, burn_in=8, pilot_spp=4, pilot_iterations=16,
+               cost_bdpt=2e-5, cost_iteration=4e-3)
+
+
+def block_threshold(block_channels: int) -> float:
+    """Student-t threshold (RENDERS - 1 degrees of freedom) at Sidak family level 1e-6."""
+    per_test = -math.expm1(math.log1p(-1e-6) / block_channels)
+    return float(stats.t.isf(per_test / 2.0, RENDERS - 1))
+
+
+def one_render(kernel_scene, seed: int, rounds: int) -> dict:
+    engine = CombinedRenderer(kernel_scene, seed=seed, **OPTIONS)
+    engine.run_pilot()
+    engine.plan()
+    engine.run_rounds(rounds)
+    images = engine.images()
+    outside = (1.0 - engine.pilot_share_of())[..., None]
+    specular = outside * engine.bdpt.image(SPECULAR)
+    return dict(right=images["combined"], dropped=images["combined"] - specular,
+                shared=images["combined"] - (1.0 - engine.weight_bdpt()[..., None]) * specular,
+                raybundle_share=float(images["weight_raybundle"].mean()))
+
+
+@pytest.mark.long
+def test_combined_prefix_image_matches_the_reference_and_wrong_weights_do_not():
+    scene, _ = downsampled(load_builtin(NAME), reference(NAME), BINNING)
+    kernel_scene, _ = prepare_scene(scene)
+    rounds = max(4, round(16 * long_scale()))
+    renders = [one_render(kernel_scene, seed, rounds) for seed in range(RENDERS)]
+    ref, ref_relmse = reference(NAME), meta(NAME)["estimated_reference_relmse"]
+
+    def compare(kind):
+        images = np.array([r[kind] for r in renders])
+        mean, variance = images.mean(axis=0), images.var(axis=0, ddof=1) / RENDERS
+        blocks = math.ceil(mean.shape[0] / 16) * math.ceil(mean.shape[1] / 16) * 3
+        return compare_to_reference(mean, variance, ref, ref_relmse, binning=BINNING,
+                                    block_sigmas=block_threshold(blocks))
+
+    right = compare("right")
+    assert right.passed, f"combined: {right.message}"
+    share = np.mean([r["raybundle_share"] for r in renders])
+    assert share > 0.2, share  # the ray bundles take a real share: a wrong weighting shows
+    for wrong in ("dropped", "shared"):
+        found = compare(wrong)
+        assert not found.passed, f"specular class {wrong}: still passes, {found.message}"
