@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import prange
+from numba import prange, set_parallel_chunksize
 
 from misseries.kernels.weights import power_pair_weight
 
@@ -38,6 +38,7 @@ from .rng import sample_key, uniform
 
 DIMS_PER_VERTEX = 7
 _SHADOW_EPS = 1e-6  # shadow rays stop this relative distance short of the light point
+_PIXELS_PER_CHUNK = 64  # threads take pixels in chunks this size as they get free
 
 
 @jit_noalloc
@@ -131,13 +132,25 @@ def _next_event(scene, frame, p, n_g, wi, m, key, base, stack):
     return vec.scale(vec.mul(f, le), abs(wo[2]) * weight / pdf_light_w), 1
 
 
-@jit
 def render_pass(scene, seed, sample_start, n_samples, total, total_sq, count, bad, rays):
     """Add samples ``sample_start .. sample_start + n_samples - 1`` of every pixel to the film.
 
     ``bad`` and ``rays`` are per-pixel int64 counters ([H * W]) of non-finite samples and
     traced rays. Every number a sample uses derives from (seed, pixel, sample index).
+    Pixels go to the threads in chunks of ``_PIXELS_PER_CHUNK`` as the threads get free,
+    not in one equal share each: paths differ in length across the image, and equal
+    shares left a thread idle for up to a tenth of a pass. The image does not depend on
+    the split. (Called from Python: numba cannot cache a kernel that sets the chunk size.)
     """
+    previous_chunk = set_parallel_chunksize(_PIXELS_PER_CHUNK)
+    try:
+        _render_pass(scene, seed, sample_start, n_samples, total, total_sq, count, bad, rays)
+    finally:
+        set_parallel_chunksize(previous_chunk)
+
+
+@jit
+def _render_pass(scene, seed, sample_start, n_samples, total, total_sq, count, bad, rays):
     _render_pass_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
                           scene.max_depth, scene.rr_depth, seed, sample_start, n_samples, total, total_sq,
                           count, bad, rays)
