@@ -8,7 +8,7 @@ two-phase estimation, pilot then main run (:mod:`~misseries.allocation.two_phase
 the pilot's own estimate joined to the main run's (:mod:`~misseries.allocation.pilot_reuse`).
 """
 
-from misseries.allocation.costs import Costs, measure_costs
+from misseries.allocation.costs import Costs, batch_cost, measure_costs
 from misseries.allocation.pilot_reuse import PilotEstimate, pilot_estimate, pilot_weight, reuse_pilot
 from misseries.allocation.result import AllocationResult, MainRun
 from misseries.allocation.solvers import (
@@ -54,6 +54,7 @@ __all__ = [
     "TwoPhaseSource",
     "VarianceFunctional",
     "VarianceModel",
+    "batch_cost",
     "grid_shares",
     "kkt_residual",
     "measure_costs",

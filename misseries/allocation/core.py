@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from misseries.allocation.costs import Costs
+from misseries.allocation.costs import Costs, batch_cost
 from misseries.allocation.result import MainRun
 from misseries.allocation.table import PathTable
 from misseries.allocation.weightings import (
@@ -185,10 +185,10 @@ class SeriesSource:
 
         Costs are timed on the main run's own code path (the estimator's batches, its fused
         kernel included): per technique a warm-up, then a batch that starts at 64 paths
-        and doubles until it lasts ``timing_seconds``, and one more of that size. The cost
-        is the slope between the last two sizes, ``(t_m - t_(m/2)) / (m / 2)`` with ``t_m``
-        the mean of the two batches of ``m`` paths, so that the fixed cost of a call, which
-        the main run pays once per batch of ``batch_size`` paths, cancels (eq. (A.10)).
+        and doubles until it lasts ``timing_seconds``, and one more of that size. A line
+        ``t = a + c m`` fitted to all of them gives the cost of a path in the main run's
+        batches of ``batch_size``, ``c + a / batch_size``
+        (:func:`~misseries.allocation.costs.batch_cost`, eq. (A.10)).
         """
         counts = _pilot_counts(self.techniques, pilot_counts)
         table = pilot_table(self.series, self.techniques, counts, seed)
@@ -199,14 +199,13 @@ class SeriesSource:
         costs = np.empty(len(self.techniques))
         for k in range(len(self.techniques)):
             self._warm_up(k)
-            batch, stream = 64, 1
-            previous, seconds = 0.0, _timed(self.clock, estimator, k, batch, stream)
-            while seconds < self.timing_seconds and batch < self.batch_size:
-                batch, stream = 2 * batch, stream + 1
-                previous, seconds = seconds, _timed(self.clock, estimator, k, batch, stream)
-            seconds = 0.5 * (seconds + _timed(self.clock, estimator, k, batch, stream + 1))
-            slope = (seconds - previous) / (batch // 2)
-            costs[k] = slope if previous > 0 and slope > 0 else seconds / batch
+            sizes, seconds = [64], [_timed(self.clock, estimator, k, 64, 1)]
+            while seconds[-1] < self.timing_seconds and sizes[-1] < self.batch_size:
+                sizes.append(2 * sizes[-1])
+                seconds.append(_timed(self.clock, estimator, k, sizes[-1], len(sizes)))
+            sizes.append(sizes[-1])
+            seconds.append(_timed(self.clock, estimator, k, sizes[-1], len(sizes)))
+            costs[k] = batch_cost(sizes, seconds, self.batch_size)
         return costs
 
     def _timing_estimator(self):

@@ -109,6 +109,39 @@ def measure_costs(
     )
 
 
+def batch_cost(sizes, seconds, batch_size: int) -> float:
+    """Seconds per sample in batches of ``batch_size``, from timed batches of other ``sizes``.
+
+    A batch of ``m`` samples lasts ``t = a + c m``: a fixed cost ``a`` per call and ``c`` per
+    sample. Both are fitted to every timed batch by least squares on relative errors
+    (timing noise grows with the duration), and the cost is what a sample costs in a
+    batch of ``batch_size``, ``c + a / batch_size`` (eq. (A.10)): the main run pays the
+    fixed cost once per batch. Using every batch, not only the last two, keeps the
+    estimate's scatter small. Falls back to the largest batches' ``sum t / sum m`` where
+    the fit is not positive.
+    """
+    sizes = np.asarray(sizes, dtype=np.float64)
+    seconds = np.asarray(seconds, dtype=np.float64)
+    if sizes.shape != seconds.shape or sizes.ndim != 1 or sizes.size < 1 or np.any(sizes <= 0):
+        raise ValueError(f"sizes, seconds: expected matching 1-d arrays of positive batch sizes, got {sizes}, {seconds}")
+    if not np.all(np.isfinite(seconds)) or np.any(seconds < 0) or not batch_size >= 1:
+        raise ValueError(
+            f"seconds, batch_size: expected finite non-negative times and a positive batch size, got {seconds}, {batch_size}"
+        )
+    largest = sizes == sizes.max()
+    fallback = seconds[largest].sum() / sizes[largest].sum()
+    timed = seconds > 0
+    if np.unique(sizes[timed]).size >= 2:
+        design = np.stack([1.0 / seconds[timed], sizes[timed] / seconds[timed]], axis=1)
+        (fixed, per_sample), *_ = np.linalg.lstsq(design, np.ones(int(timed.sum())), rcond=None)
+        cost = per_sample + max(fixed, 0.0) / batch_size
+        if per_sample > 0 and np.isfinite(cost):
+            return float(cost)
+    if fallback > 0:
+        return float(fallback)
+    raise ValueError(f"seconds: every timed batch took no time on this clock ({seconds}); time longer batches")
+
+
 def _timed(clock, run_samples, technique: int, count: int) -> float:
     started = clock()
     run_samples(technique, count)

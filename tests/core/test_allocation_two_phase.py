@@ -3,7 +3,16 @@
 import numpy as np
 import pytest
 
-from misseries.allocation import Budget, Costs, PathTable, VarianceFunctional, measure_costs, pilot_counts, two_phase
+from misseries.allocation import (
+    Budget,
+    Costs,
+    PathTable,
+    VarianceFunctional,
+    batch_cost,
+    measure_costs,
+    pilot_counts,
+    two_phase,
+)
 from tests.core.allocation_cases import PeakSource
 
 
@@ -114,3 +123,36 @@ def test_prediction_test_can_fail_on_a_wrong_functional():
 def _mixture_weight(table: PathTable) -> np.ndarray:
     """``1 / (M q(z_m))`` of a mixture pilot: the quadrature weight of a plain integral."""
     return table.path_weight[0] / table.prefix_pdf[0, :, 0]
+
+
+def test_batch_cost_is_the_cost_in_the_main_runs_batches():
+    """Times ``a + c m`` exactly: the fit gives ``c + a / batch_size`` (eq. (A.10))."""
+    sizes = np.array([64, 128, 256, 512, 1024, 1024])
+    fixed, per_sample = 2e-5, 3e-7
+    assert batch_cost(sizes, fixed + per_sample * sizes, 4096) == pytest.approx(per_sample + fixed / 4096, rel=1e-9)
+    assert batch_cost([512], [1e-3], 4096) == pytest.approx(1e-3 / 512)  # one size: the plain ratio
+    with pytest.raises(ValueError, match="sizes"):
+        batch_cost([64, 0], [1e-4, 1e-4], 1024)
+    with pytest.raises(ValueError, match="seconds"):
+        batch_cost([64, 128], [0.0, 0.0], 1024)
+
+
+def test_batch_cost_scatters_less_than_the_slope_of_the_last_two_sizes():
+    """With 5 % relative noise per batch, the fit over all batches against ``(t_m - t_(m/2)) / (m / 2)``.
+
+    Over 4000 simulated timings the slope's relative standard deviation is 1.7 times the
+    noise and the fit's 0.5 times, with a bias of -0.4 % (the fit divides by noisy times).
+    The check asks for a factor 1.5 and a bias under 1 %, which sampling error (under 3 %
+    on each standard deviation, 0.1 % on the mean) cannot undo.
+    """
+    rng = np.random.default_rng(8)
+    sizes = np.array([64, 128, 256, 512, 1024, 2048, 2048])
+    fixed, per_sample = 2e-5, 1e-6
+    truth = per_sample + fixed / 2048
+    fits, slopes = [], []
+    for _ in range(4000):
+        seconds = (fixed + per_sample * sizes) * (1 + 0.05 * rng.standard_normal(sizes.size))
+        fits.append(batch_cost(sizes, seconds, 2048))
+        slopes.append((0.5 * (seconds[-1] + seconds[-2]) - seconds[-3]) / 1024)
+    assert abs(np.mean(fits) / truth - 1) < 0.01
+    assert np.std(slopes) > 1.5 * np.std(fits)
