@@ -119,11 +119,33 @@ def precisions(variance: np.ndarray) -> np.ndarray:
 
 
 def prefix_weight(bdpt_rate: np.ndarray, precision_bdpt: np.ndarray, iterations: float,
-                  precision_bundles: np.ndarray) -> np.ndarray:
-    """BDPT's first-hit weight ``n a / (n a + M b)`` per pixel (1 where neither has precision)."""
+                  precision_bundles: np.ndarray, fixed_variance: np.ndarray | float = 0.0) -> np.ndarray:
+    """BDPT's first-hit weight ``n a / (n a + B)`` per pixel (1 where neither has precision).
+
+    ``B = M b / (1 + f b M)`` is the precision of ``M`` iterations whose image also has a part
+    fixed for the run, of variance ``f`` (``fixed_variance``; ``B = M b`` without one).
+    """
     own = bdpt_rate * precision_bdpt
-    total = own + iterations * precision_bundles
+    bundles = iterations * precision_bundles / (1.0 + fixed_variance * precision_bundles * iterations)
+    total = own + bundles
     return np.where(total > 0, own / np.where(total > 0, total, 1.0), 1.0)
+
+
+def leave_one_out_pool(image: np.ndarray, radius: int) -> np.ndarray:
+    """Mean over the ``(2 radius + 1)^2`` square around each pixel of a [H, W] image, the pixel itself left out.
+
+    A pixel's weight then does not depend on its own values (pixels outside the image do not count).
+    """
+    size = 2 * int(radius) + 1
+    h, w = image.shape
+
+    def window_sum(a):
+        summed = np.cumsum(np.cumsum(np.pad(np.pad(a, radius), ((1, 0), (1, 0))), axis=0), axis=1)
+        return summed[size:size + h, size:size + w] - summed[:h, size:size + w] - summed[size:size + h, :w] + summed[:h, :w]
+
+    image = np.asarray(image, dtype=np.float64)
+    count = window_sum(np.ones_like(image)) - 1.0
+    return (window_sum(image) - image) / np.maximum(count, 1.0)
 
 
 class BDPTImages:
@@ -182,6 +204,7 @@ class Pilot:
     var_bdpt: np.ndarray  # per-sample variance of BDPT's smooth class, [H, W]
     var_specular: np.ndarray  # per-sample variance BDPT's specular class adds, var(D + S) - var(S), [H, W]
     var_bundles: np.ndarray  # per-iteration variance of the ray-bundle image, [H, W]
+    var_fixed: np.ndarray  # variance of the ray-bundle image's part fixed for the run (first shot, eye samples), [H, W]
     mean: np.ndarray  # BDPT pilot mean (both classes), [H, W, 3]
     smooth_batches: np.ndarray  # [B, H, W, 3] one-sample images of the smooth class (the measuring batches)
     specular_batches: np.ndarray  # [B, H, W, 3]
@@ -280,6 +303,8 @@ class CombinedRenderer:
         self.bundle_weight = np.zeros((self.height, self.width))
         self.bundle_iterations = 0
         self.rounds = 0
+        self._dither = np.modf(np.arange(1, self.height * self.width + 1) * 0.6180339887498949)[0].reshape(
+            self.height, self.width)
         self.main_seconds = 0.0
 
     def compile(self) -> float:
@@ -354,13 +379,30 @@ class CombinedRenderer:
         iteration_seconds = (time.perf_counter() - timed) / (iterations - 1)
         var_bundles = box_filter(chain.variance().mean(axis=2) * iterations, self.pool_bundles)
         var_bundles = np.maximum(var_bundles, self.bundle_floor * mean.mean(axis=2) ** 2)
+        var_fixed = self._fixed_variance(chain)
         for _ in range(max(BUNDLE_GAP, self.bundle_options["burn_in"] - chain.steps)):
             chain.step()
         cost_bdpt, cost_iteration = self.given_costs
-        self.pilot = Pilot(var_bdpt, np.maximum(var_both - var_bdpt, 0.0), var_bundles, mean, smooth, specular, mask,
+        self.pilot = Pilot(var_bdpt, np.maximum(var_both - var_bdpt, 0.0), var_bundles, var_fixed, mean, smooth, specular, mask,
                            cost_bdpt or bdpt_seconds / pixel_samples, cost_iteration or iteration_seconds,
                            time.perf_counter() - start, setup_seconds, reused_image, len(reused))
         return self.pilot
+
+    def _fixed_variance(self, chain: RayBundleIteration) -> np.ndarray:
+        """Variance of the part of each ray-bundle pixel that no iteration changes, [H, W].
+
+        Every iteration's image holds the same emission and first-shot direct light of the
+        pixel's ``eye_spp`` fixed eye samples, drawn once (own jitter, own light samples): the
+        spread of their values over their count is that part's variance, which the batch
+        means cannot see. It is pooled over the ``pool_bdpt`` neighbourhood *without* the pixel
+        itself, so that no pixel's weight depends on its own eye samples.
+        """
+        spp = chain.eye_spp
+        if spp < 2:
+            return np.zeros((self.height, self.width))
+        fixed = (chain.eye.emission + chain.eye.direct).mean(axis=1).reshape(self.height, self.width, spp)
+        own = fixed.var(axis=2, ddof=1) / spp
+        return np.maximum(leave_one_out_pool(own, max(1, self.pool_bdpt)), 0.0)  # sums' rounding can dip below 0
 
     # -- 2. allocation --------------------------------------------------------------------
 
@@ -374,26 +416,31 @@ class CombinedRenderer:
         if self.objective == "relative":
             importance = 1.0 / (pilot.mean.mean(axis=2) ** 2 + RELMSE_EPSILON)
         model = PixelVarianceModel(a.ravel(), b.ravel(), None if importance is None else importance.ravel(),
-                                   np.where(np.isfinite(pilot.var_specular), pilot.var_specular, 0.0).ravel())
+                                   np.where(np.isfinite(pilot.var_specular), pilot.var_specular, 0.0).ravel(),
+                                   np.where(np.isfinite(pilot.var_fixed), pilot.var_fixed, 0.0).ravel())
         round_budget = pilot.cost_bdpt * self.height * self.width
         if model.covered.any():
             found = solve_pixels(model, pilot.cost_bdpt, pilot.cost_iteration, round_budget)
             rate, iterations, variance = found.sampler_counts.reshape(a.shape), found.iterations, found.variance
         else:  # nothing to weigh: BDPT alone
             rate, iterations, variance = np.ones(a.shape), 0.0, 0.0
-        self.planned = Plan(rate, iterations, prefix_weight(rate, a, iterations, b), variance, a, b)
+        weight = prefix_weight(rate, a, iterations, b, pilot.var_fixed)
+        self.planned = Plan(rate, iterations, weight, variance, a, b)
         return self.planned
 
     # -- 3. main run ----------------------------------------------------------------------
 
     def _target_counts(self, rounds: float) -> tuple[np.ndarray, int]:
-        """Counts after ``rounds`` rounds: ``max(min_spp, round(rounds n_p))`` and ``round(rounds M)``.
+        """Counts after ``rounds`` rounds: ``max(min_spp, floor(rounds n_p + u_p))`` and ``round(rounds M)``.
 
-        A pixel the ray bundles have no precision for always gets a BDPT sample.
+        ``u_p`` in [0, 1) is a fixed offset per pixel (a golden-ratio sequence over the pixel
+        index), so that pixels of similar rates do not all get their next sample in the same
+        round (which made a round's cost jump). A pixel the ray bundles have no precision for
+        always gets a BDPT sample.
         """
         plan = self.planned
         least = np.where(plan.precision_bundles > 0, self.min_spp, max(self.min_spp, 1))
-        bdpt = np.maximum(least, np.floor(rounds * plan.bdpt_rate + 0.5)).astype(np.int64)
+        bdpt = np.maximum(least, np.floor(rounds * plan.bdpt_rate + self._dither)).astype(np.int64)
         return bdpt, int(math.floor(rounds * plan.iterations_rate + 0.5))
 
     def run_rounds(self, n: float = 1) -> None:
@@ -507,7 +554,7 @@ class CombinedRenderer:
         counts = self.bdpt.counts.reshape(self.height, self.width).astype(np.float64)
         bdpt_rate = np.where(self.planned.bdpt_rate > 0, counts, 0.0)
         return prefix_weight(bdpt_rate, self.planned.precision_bdpt, float(self.bundle_iterations),
-                             self.planned.precision_bundles)
+                             self.planned.precision_bundles, self.pilot.var_fixed)
 
     def _pooled_bdpt(self, batches: np.ndarray) -> np.ndarray:
         """Per-sample variance of pilot ``batches`` [B, H, W, 3], pooled over the pilot's pixels."""
@@ -515,14 +562,15 @@ class CombinedRenderer:
         return np.stack([masked_pool(c, self.pilot.mask, self.pool_bdpt) for c in per_sample.transpose(2, 0, 1)], axis=2)
 
     def _main_variance(self) -> np.ndarray:
-        """``var(D + w S) / n_p + (1 - w)^2 var_r / M``, the main run's predicted variance, [H, W, 3]."""
+        """``var(D + w S) / n_p + (1 - w)^2 (var_f + var_r / M)``, the main run's predicted variance, [H, W, 3]."""
         pilot, w = self.pilot, self.weight_bdpt()[..., None]
         if self.weights != "prefix":
             w = np.ones_like(w)
         n = self.bdpt.counts.reshape(self.height, self.width, 1)
         variance = self._pooled_bdpt(pilot.specular_batches + w * pilot.smooth_batches) / np.maximum(n, 1)
         if self.bundle_iterations:
-            variance = variance + (1.0 - w) ** 2 * pilot.var_bundles[..., None] / self.bundle_iterations
+            bundles = pilot.var_fixed + pilot.var_bundles / self.bundle_iterations
+            variance = variance + (1.0 - w) ** 2 * bundles[..., None]
         return variance
 
     def predicted_variance(self) -> np.ndarray:

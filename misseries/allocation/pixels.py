@@ -6,7 +6,11 @@ bundles: ``M`` iterations, per-iteration variance ``var_r(p)``) by inverse-varia
 weights has the pixel variance ``1 / (n_p a_p + M b_p)`` with the precisions
 ``a_p = 1 / var_b(p)`` and ``b_p = 1 / var_r(p)``. A part of the pixel that only the sampler
 renders (BDPT's specular class, which ray bundles cannot make) adds ``d_p / n_p``, with ``d_p``
-its per-sample variance (the *exclusive* variance). The budget problem is
+its per-sample variance (the *exclusive* variance). An iteration whose estimate also has a part
+fixed for the whole run (ray bundles' first shot and eye samples) has the variance
+``f_p + 1 / (M b_p)``, which no number of iterations brings below its *floor* ``f_p``; its
+precision is then ``B_p(M) = M b_p / (1 + f_p b_p M)``, written ``M b_p`` below where
+``f = 0``. The budget problem is
 
     minimise  V(n, M) = sum_p q_p (d_p / n_p + 1 / (n_p a_p + M b_p))         (C.2)
     subject to  c_b sum_p n_p + c_r M = C,   n_p >= 0,  M >= 0,
@@ -22,7 +26,8 @@ iteration); :func:`solve_pixels` solves it for any number of pixels: for a fixed
 solved exactly on sorted breakpoints; with ``d_p > 0`` each pixel's count is the root of its
 KKT condition ``q_p (d_p / n^2 + a_p / (n a_p + M b_p)^2) = L`` (a pixel with ``d_p > 0``
 always gets samples), found by monotone Newton steps, with ``L`` the multiplier that spends
-the budget. ``V`` is jointly convex in ``(n, M)`` (``1 / (n a + M b)`` and ``d / n`` are), so
+the budget. ``V`` is jointly convex in ``(n, M)`` (``d / n`` is, and ``1 / (n a + B(M))`` is the
+reciprocal of a positive concave function), so
 ``min_n V`` is convex in ``M``, which a bounded scalar search finds (eq. (C.4)).
 :func:`round_pixel_counts` makes integer counts that stay within the budget.
 """
@@ -53,18 +58,22 @@ class PixelVarianceModel:
     ``precision_sampler`` is ``a_p`` (samples' inverse variance of the part both techniques
     render), ``precision_iteration`` ``b_p``; ``exclusive_variance`` is ``d_p``, the per-sample
     variance of the part only the sampler renders (default 0); ``importance`` is ``q_p``
-    (default 1). A pixel with ``a_p = b_p = d_p = 0`` has no variance estimate and leaves the
+    (default 1); ``iteration_floor`` is ``f_p``, the variance of the iteration's fixed part
+    (default 0). A pixel with ``a_p = b_p = d_p = 0`` has no variance estimate and leaves the
     objective (it is constant). Counts are ordered ``(n_1, ..., n_P, M)``:
     ``technique_count = P + 1``, as the generic solvers expect. ``value`` is ``inf`` where a
     covered pixel gets no sample it needs (``n_p = 0`` with ``d_p > 0``, or no sample at all).
     """
 
-    def __init__(self, precision_sampler, precision_iteration, importance=None, exclusive_variance=None):
+    def __init__(self, precision_sampler, precision_iteration, importance=None, exclusive_variance=None,
+                 iteration_floor=None):
         a = _per_pixel("precision_sampler", precision_sampler)
         b = _per_pixel("precision_iteration", precision_iteration, a.shape)
         q = np.ones_like(a) if importance is None else _per_pixel("importance", importance, a.shape)
         d = np.zeros_like(a) if exclusive_variance is None else _per_pixel("exclusive_variance", exclusive_variance,
                                                                           a.shape)
+        f = np.zeros_like(a) if iteration_floor is None else _per_pixel("iteration_floor", iteration_floor, a.shape)
+        self.f = f
         self.covered = (a > 0) | (b > 0) | (d > 0)
         self.a, self.b, self.q = a, b, np.where(self.covered, q, 0.0)
         self.d = np.where(self.covered, d, 0.0)
@@ -83,10 +92,14 @@ class PixelVarianceModel:
         return np.where(self.covered, self._exclusive(n) + self._shared(n, m), 0.0)
 
     def _shared(self, n: np.ndarray, m: float) -> np.ndarray:
-        precision = n * self.a + m * self.b
+        precision = n * self.a + self.iteration_precision(m)
         shared_part = (self.a > 0) | (self.b > 0)
         inverse = np.where(precision > 0, 1.0 / np.where(precision > 0, precision, 1.0), np.inf)
         return np.where(shared_part, inverse, 0.0)
+
+    def iteration_precision(self, iterations: float) -> np.ndarray:
+        """``B_p(M) = M b_p / (1 + f_p b_p M)``: the precision of ``M`` iterations with their fixed part."""
+        return iterations * self.b / (1.0 + self.f * self.b * iterations)
 
     def _exclusive(self, n: np.ndarray) -> np.ndarray:
         return np.where(self.d > 0, self.d / np.where(n > 0, n, 1.0), 0.0) + np.where((self.d > 0) & (n <= 0),
@@ -98,7 +111,7 @@ class PixelVarianceModel:
         return float(np.sum(terms[self.q > 0]))
 
     def value_and_gradient(self, counts) -> tuple[float, np.ndarray]:
-        """``V``, ``dV/dn_p = -q_p (d_p / n_p^2 + a_p / D_p^2)``, ``dV/dM = -sum_p q_p b_p / D_p^2``."""
+        """``V``, ``dV/dn_p = -q_p (d_p / n_p^2 + a_p / D_p^2)``, ``dV/dM = -sum_p q_p B_p'(M) / D_p^2``."""
         value = self.value(counts)
         if not np.isfinite(value):
             return float("inf"), np.full(self.technique_count, np.nan)
@@ -106,7 +119,8 @@ class PixelVarianceModel:
         shared = self._shared(n, m)
         squared = self.q * shared * shared
         exclusive = np.where(self.d > 0, self.q * self.d / np.where(n > 0, n, 1.0) ** 2, 0.0)
-        return value, np.append(-squared * self.a - exclusive, -float(np.sum(squared * self.b)))
+        slope = self.b / (1.0 + self.f * self.b * m) ** 2
+        return value, np.append(-squared * self.a - exclusive, -float(np.sum(squared * slope)))
 
 
 @dataclass(frozen=True)
@@ -126,7 +140,7 @@ class PixelAllocation:
 def water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: float, cost_sampler: float) -> np.ndarray:
     """The optimal ``n_p`` for a fixed ``M`` and ``c_b sum n_p = sampler_budget`` (eq. (C.3)).
 
-    Without exclusive variance it is exact: the breakpoints ``mu_p = M b_p / sqrt(q_p a_p)``
+    Without exclusive variance it is exact: the breakpoints ``mu_p = B_p(M) / sqrt(q_p a_p)``
     where pixel ``p`` starts to get samples are sorted, and ``mu`` is solved on the linear
     piece that spends the budget. With it, :func:`_kkt_counts` solves every pixel's KKT
     condition for the multiplier that spends the budget.
@@ -138,11 +152,12 @@ def water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: flo
         return n
     if np.any(model.d[useful] > 0):
         a, b, q, d = (np.ascontiguousarray(x[useful]) for x in (model.a, model.b, model.q, model.d))
-        n[useful] = _kkt_counts(a, iterations * b, q, d, total)
+        m = np.ascontiguousarray(model.iteration_precision(iterations)[useful])
+        n[useful] = _kkt_counts(a, m, q, d, total)
         return n
-    a, b, q = model.a[useful], model.b[useful], model.q[useful]
+    a, q = model.a[useful], model.q[useful]
     slope = np.sqrt(q / a)
-    offset = iterations * b / a
+    offset = model.iteration_precision(iterations)[useful] / a
     breakpoints = offset / slope
     order = np.argsort(breakpoints)
     slope_sum = np.cumsum(slope[order])
@@ -161,7 +176,7 @@ def water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: flo
 def _pixel_count(a, m, q, d, multiplier):
     """Root ``n >= 0`` of ``g(n) = q (d / n^2 + a / (n a + m)^2) = multiplier`` and ``dn / d multiplier``.
 
-    ``g`` is decreasing and convex, so Newton steps from a point below the root rise
+    ``m`` is the iteration's precision ``B_p(M)``. ``g`` is decreasing and convex, so Newton steps from a point below the root rise
     monotonically to it; the start is the larger of the roots of either term alone. Where even
     ``n = 0`` is too many the count is 0 (and so is its derivative).
     """
@@ -201,7 +216,7 @@ def _counts_at(a, m, q, d, multiplier, n):
 
 @jit
 def _kkt_counts(a, m, q, d, total):
-    """Counts that meet every pixel's KKT condition and sum to ``total`` (``m = M b``).
+    """Counts that meet every pixel's KKT condition and sum to ``total`` (``m = B(M)``).
 
     The sum of the counts falls monotonically with the multiplier ``L``: a bracket (from an
     upper bound of every count, widened by factors of 4), then Newton steps on ``log L`` kept inside the bracket (bisection where a step leaves

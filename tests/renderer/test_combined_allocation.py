@@ -17,7 +17,7 @@ from misseries.allocation.pixels import (
 seeds = st.integers(0, 2**32 - 1)
 
 
-def random_model(seed, pixels, zeros=False, exclusive=False):
+def random_model(seed, pixels, zeros=False, exclusive=False, floor=False):
     rng = np.random.default_rng(seed)
     a = rng.lognormal(0.0, 1.5, pixels)
     b = rng.lognormal(0.0, 1.5, pixels)
@@ -29,7 +29,8 @@ def random_model(seed, pixels, zeros=False, exclusive=False):
     d = None
     if exclusive:  # BDPT's specular class at about half the pixels, some of them without a shared part
         d = rng.lognormal(0.0, 1.5, pixels) * (rng.random(pixels) < 0.5)
-    return PixelVarianceModel(a, b, q, d), costs
+    f = rng.lognormal(-2.0, 1.5, pixels) if floor else None  # the iteration's fixed part
+    return PixelVarianceModel(a, b, q, d, f), costs
 
 
 def problem_of(model, costs, budget):
@@ -37,9 +38,9 @@ def problem_of(model, costs, budget):
 
 
 @settings(max_examples=40)
-@given(seed=seeds, pixels=st.integers(1, 40), zeros=st.booleans(), exclusive=st.booleans())
-def test_exact_solution_satisfies_kkt_and_spends_the_budget(seed, pixels, zeros, exclusive):
-    model, costs = random_model(seed, pixels, zeros, exclusive)
+@given(seed=seeds, pixels=st.integers(1, 40), zeros=st.booleans(), exclusive=st.booleans(), floor=st.booleans())
+def test_exact_solution_satisfies_kkt_and_spends_the_budget(seed, pixels, zeros, exclusive, floor):
+    model, costs = random_model(seed, pixels, zeros, exclusive, floor)
     budget = 100.0
     found = solve_pixels(model, costs[0], costs[1], budget)
     spent = costs[0] * found.sampler_counts.sum() + costs[1] * found.iterations
@@ -60,10 +61,11 @@ def test_no_worse_than_a_grid_over_the_simplex(seed, pixels):
     assert found.variance <= grid.variance * (1 + 1e-9)
 
 
-@pytest.mark.parametrize("exclusive", [False, True], ids=["shared", "with-exclusive"])
+@pytest.mark.parametrize("exclusive, floor", [(False, False), (True, False), (True, True)],
+                         ids=["shared", "with-exclusive", "with-floor"])
 @pytest.mark.parametrize("method", ["projected-gradient", "slsqp", "mma"])
-def test_generic_solvers_agree_with_the_exact_one(method, exclusive):
-    model, costs = random_model(7, 12, exclusive=exclusive)
+def test_generic_solvers_agree_with_the_exact_one(method, exclusive, floor):
+    model, costs = random_model(7, 12, exclusive=exclusive, floor=floor)
     budget = 50.0
     exact = solve_pixels(model, costs[0], costs[1], budget)
     generic = solve(problem_of(model, costs, budget), method, max_evaluations=20000)
@@ -89,9 +91,10 @@ def test_pixels_the_iteration_serves_well_get_no_samples():
     assert found.sampler_counts[0] > 0 and found.iterations > 0
 
 
-@pytest.mark.parametrize("exclusive", [False, True], ids=["shared", "with-exclusive"])
-def test_gradient_matches_finite_differences(exclusive):
-    model, _ = random_model(3, 6, exclusive=exclusive)
+@pytest.mark.parametrize("exclusive, floor", [(False, False), (True, False), (True, True)],
+                         ids=["shared", "with-exclusive", "with-floor"])
+def test_gradient_matches_finite_differences(exclusive, floor):
+    model, _ = random_model(3, 6, exclusive=exclusive, floor=floor)
     counts = np.random.default_rng(1).uniform(0.5, 3.0, 7)
     value, gradient = model.value_and_gradient(counts)
     step = 1e-6
@@ -117,6 +120,16 @@ def test_exclusive_variance_gets_a_pixel_samples_the_iteration_cannot_replace():
     n, m = seeing.sampler_counts, seeing.iterations
     marginal = [1.0 / (n[0] + m * 1e-6) ** 2, 4.0 / n[1] ** 2 + 1.0 / (n[1] + m * 1e3) ** 2]
     assert marginal[0] == pytest.approx(marginal[1], rel=1e-6)
+
+
+def test_an_iteration_floor_caps_what_iterations_can_do():
+    """With a floor ``f`` the iteration alone never gets a pixel below ``f``: the sampler takes over."""
+    model = PixelVarianceModel([1.0], [10.0], iteration_floor=[0.05])
+    assert model.pixel_variances([0.0, 1e9])[0] == pytest.approx(0.05, rel=1e-6)
+    free = solve_pixels(PixelVarianceModel([1.0], [10.0]), 1.0, 1.0, 100.0)
+    floored = solve_pixels(model, 1.0, 1.0, 100.0)
+    assert free.sampler_counts[0] == 0.0
+    assert floored.sampler_counts[0] > 1.0 and floored.variance < 0.05
 
 
 def test_uncovered_pixels_leave_the_objective_and_unreached_ones_make_it_infinite():
