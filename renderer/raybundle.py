@@ -29,7 +29,6 @@ from renderer.kernels.firstshot import (
 )
 from renderer.kernels.raybundle import (
     ALL_CHANNELS,
-    N_CHUNKS,
     RADIANCE_CHANNELS,
     BundleData,
     EyeSamples,
@@ -38,15 +37,15 @@ from renderer.kernels.raybundle import (
     bundle_reflect,
     bundle_transfer,
     find_eye_samples,
+    new_transfer_scratch,
     patch_normals,
-    sum_chunks,
     vertex_density,
 )
 from renderer.kernels.rng import uniform_array
 from renderer.patches import Patches, subdivide
 
 DEFAULT_PATCHES = 25_000
-DEFAULT_LINES = 512
+DEFAULT_LINES_PER_PATCH = 2.0  # lines crossing a patch of mean area in one iteration, on average
 DEFAULT_EYE_SPP = 16
 DEFAULT_EYE_PER_ITERATION = 4  # eye samples per pixel gathered in one iteration (in rotation)
 DEFAULT_BURN_IN = 16
@@ -69,6 +68,20 @@ def iteration_direction(seed: int, iteration: int) -> tuple[np.ndarray, float, f
     r = math.sqrt(max(0.0, 1.0 - z * z))
     d = np.array([r * math.cos(phi), r * math.sin(phi), z])
     return d, float(u[2]), float(u[3])
+
+
+def default_lines(patches: Patches, radius: float, lines_per_patch: float = DEFAULT_LINES_PER_PATCH) -> int:
+    """Lines per axis for which a patch of mean area is crossed ``lines_per_patch`` times per iteration.
+
+    Over a uniform direction a patch of area ``A`` meets ``A E|cos| / delta^2 = A / (2 delta^2)``
+    lines of spacing ``delta = 2 R / lines``; with ``A`` the mean patch area this gives
+    ``lines = sqrt(8 R^2 lines_per_patch / A)``. An iteration's noise is mostly that of its one
+    global direction, while the transfer's cost grows like ``lines^2``: at 25,000 patches the
+    noise of 0.7 lines per patch was 1.10 (cornell-box) and 1.87 (room) times that of 11
+    lines per patch (512^2), of 2 lines per patch 1.09 times (room; docs/raybundle.md).
+    """
+    mean_area = float(patches.patch_area.sum()) / patches.n_patches
+    return max(8, math.ceil(math.sqrt(8.0 * radius * radius * lines_per_patch / mean_area)))
 
 
 def bundle_data(kernel_scene: KernelScene, patches: Patches) -> BundleData:
@@ -182,12 +195,14 @@ class RayBundleIteration:
         Subdivide by longest patch edge instead of by count (scene units).
     lines
         Lines per axis of the bundle grid over the bounding disk (``lines^2`` per iteration
-        up to the disk's share pi/4).
+        up to the disk's share pi/4). Default :func:`default_lines`: about two lines per
+        patch and iteration (the noise of an iteration is that of its one direction; more
+        lines than that cost time and barely lower it).
     eye_spp
         Fixed primary hits per pixel (stratified, box filter).
     eye_per_iteration
         Primary hits per pixel gathered in one iteration (a divisor of ``eye_spp``; default
-        the largest divisor up to 4): iteration n gathers the subset ``k = n (mod m)``,
+        ``gcd(eye_spp, 4)``): iteration n gathers the subset ``k = n (mod m)``,
         ``m = eye_spp / eye_per_iteration``, so every fixed hit enters the running average
         equally often. An iteration's noise is shared by the hits of a pixel (they read
         the same patches), so gathering all of them each time buys little but costs
@@ -209,13 +224,12 @@ class RayBundleIteration:
     """
 
     def __init__(self, kernel_scene: KernelScene, patches: int | Patches = DEFAULT_PATCHES,
-                 max_edge: float | None = None, lines: int = DEFAULT_LINES, eye_spp: int = DEFAULT_EYE_SPP,
+                 max_edge: float | None = None, lines: int | None = None, eye_spp: int = DEFAULT_EYE_SPP,
                  eye_per_iteration: int | None = None, burn_in: int = DEFAULT_BURN_IN, incoming_terms: bool = False, first_shot: bool = True,
                  first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, first_shot_patch: int = DEFAULT_FIRST_SHOT_PATCH,
                  seed: int = 0):
         start = time.perf_counter()
         self.kernel_scene = kernel_scene
-        self.lines = _positive_int("lines", lines)
         self.eye_spp = _positive_int("eye_spp", eye_spp)
         if eye_per_iteration is None:
             eye_per_iteration = math.gcd(self.eye_spp, DEFAULT_EYE_PER_ITERATION)
@@ -244,13 +258,14 @@ class RayBundleIteration:
         first_shot_eye = -(-first_shot_eye // self.eye_spp)  # per eye sample, rounded up
         first_shot_patch = _positive_int("first_shot_patch", first_shot_patch) if self.first_shot else 0
         self.bundle = bundle_data(kernel_scene, self.patches)
+        self.lines = default_lines(self.patches, self.bundle.radius) if lines is None else _positive_int("lines", lines)
         self.eye = eye_samples(kernel_scene, self.bundle, self.eye_spp, self.seed, first_shot_eye)
         self.source = patch_light_samples(kernel_scene, self.bundle, first_shot_patch, self.seed)
         self.n_channels = ALL_CHANNELS if incoming_terms else RADIANCE_CHANNELS
         n_patches, n_vertices = self.patches.n_patches, self.patches.n_vertices
         self.state = np.zeros((n_patches, 2, self.n_channels))
         self.flux = np.zeros_like(self.state)
-        self.flux_chunks = np.zeros((N_CHUNKS,) + self.state.shape)
+        self.scratch = new_transfer_scratch(n_patches, self.n_channels)
         self.density = np.zeros((n_vertices, 2, self.n_channels))
         cam = kernel_scene.camera
         self.width, self.height = cam.width, cam.height
@@ -277,8 +292,7 @@ class RayBundleIteration:
     def _transfer(self) -> None:
         """Steps 1-2: transfer the state along this iteration's lines; vertex densities."""
         cast, escaped = bundle_transfer(self.kernel_scene.bvh, self.bundle, self.direction, self.lines,
-                                        self.shift_x, self.shift_y, self.state, self.flux_chunks)
-        sum_chunks(self.flux_chunks, self.flux)
+                                        self.shift_x, self.shift_y, self.state, self.scratch, self.flux)
         vertex_density(self.bundle, self.flux, self.density)
         self.lines_cast += int(cast)
         self.escaped_power += float(escaped)

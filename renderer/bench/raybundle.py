@@ -1,7 +1,8 @@
 """Ray-bundle iteration: speed, equal-time error against path tracing and BDPT, patch counts.
 
 1. *Speed*: iterations per second on cornell-box at ``--patches`` (25,000) patches and
-   ``--lines`` (512) lines per axis, compile and set-up excluded (timed apart).
+   ``--lines`` lines per axis (the engine's default unless given), compile and set-up
+   excluded (timed apart).
 2. *Equal time*: ray bundles, the path tracer and BDPT (when its technique is registered)
    render each scene for the same ``--seconds``; relMSE against Mitsuba's reference.
 3. *Patch counts* (``--patch-study``): cornell-box and room at three patch counts, on an
@@ -30,7 +31,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seconds", type=float, default=30.0, help="equal-time budget per scene and technique (default: %(default)s)")
     parser.add_argument("--scenes", default="cornell-box,cornell-glossy,room", help="comma-separated built-in scenes (default: %(default)s)")
     parser.add_argument("--patches", type=int, default=25_000, help="patch count (default: %(default)s)")
-    parser.add_argument("--lines", type=int, default=512, help="lines per axis of a bundle (default: %(default)s)")
+    parser.add_argument("--lines", type=int, default=None,
+                        help="lines per axis of a bundle (default: the engine's, about two lines per patch)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     parser.add_argument("--patch-study", action="store_true", help="also run the three-patch-count study")
     parser.add_argument("--study-counts", default="1,2500,25000",
@@ -76,7 +78,7 @@ def _speed(args) -> float:
         engine.iterate(1)
         n += 1
     rate = n / (time.perf_counter() - start)
-    print(f"cornell-box: {engine.patches.n_patches} patches, {args.lines}^2 lines ({engine.lines_cast // engine.steps} "
+    print(f"cornell-box: {engine.patches.n_patches} patches, {engine.lines}^2 lines ({engine.lines_cast // engine.steps} "
           f"inside the disk), {engine.eye_spp} eye samples/pixel: {rate:.2f} iterations/s "
           f"(set-up {engine.setup_seconds:.2f} s, compile or cache load {compile_seconds:.2f} s)", flush=True)
     return rate

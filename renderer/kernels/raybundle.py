@@ -162,30 +162,65 @@ def line_frame(d):
     return s, t
 
 
-@parallel_jit
-def bundle_transfer(bvh, bundle, d, resolution, shift_x, shift_y, state, flux_chunks):
-    """Transfer ``state`` along the grid of lines in direction ``d`` (step 1 of the module).
+class TransferScratch(NamedTuple):
+    """Per-chunk accumulators of :func:`bundle_transfer`, all zero between two transfers."""
 
-    The grid has ``resolution + 1`` lines per axis with spacing ``2 radius / resolution``,
-    shifted by ``(shift_x, shift_y)`` spacings, so it covers the bounding disk for any
-    shift; lines outside the disk are skipped. Chunk ``k`` of the rows adds into
-    ``flux_chunks[k]`` (zeroed here), so no two threads write one array and the sum does
-    not depend on the thread count. Returns ``(lines cast, escaped RGB power)``.
-    """
-    n_chunks = flux_chunks.shape[0]
-    cast = np.zeros(n_chunks, dtype=np.int64)
-    escaped = np.zeros(n_chunks)
-    for chunk in prange(n_chunks):
-        _transfer_chunk(bvh, bundle, d, resolution, shift_x, shift_y, state, flux_chunks, chunk, cast, escaped)
-    return cast.sum(), escaped.sum()
+    flux: np.ndarray  # [N_CHUNKS, P, 2, C] what the lines of each chunk delivered
+    touched: np.ndarray  # [N_CHUNKS, 2 P] int32 patch sides ``2 p + side`` a chunk wrote, in first-write order
+    n_touched: np.ndarray  # [N_CHUNKS] int64 length of each chunk's list
+    marked: np.ndarray  # [N_CHUNKS, 2 P] int8: 1 while the patch side is on the chunk's list
+
+
+def new_transfer_scratch(n_patches: int, n_channels: int) -> TransferScratch:
+    """Zeroed :class:`TransferScratch` for ``n_patches`` patches of ``n_channels`` channels."""
+    return TransferScratch(np.zeros((N_CHUNKS, n_patches, 2, n_channels)), np.zeros((N_CHUNKS, 2 * n_patches), np.int32),
+                           np.zeros(N_CHUNKS, dtype=np.int64), np.zeros((N_CHUNKS, 2 * n_patches), np.int8))
 
 
 @jit
-def _transfer_chunk(bvh, bundle, direction, resolution, shift_x, shift_y, state, flux_chunks, chunk, cast, escaped):
-    """The rows of chunk ``chunk`` of :func:`bundle_transfer`."""
-    n_chunks = flux_chunks.shape[0]
-    flux = flux_chunks[chunk]
-    flux[:] = 0.0
+def bundle_transfer(bvh, bundle, d, resolution, shift_x, shift_y, state, scratch, flux):
+    """Transfer ``state`` along the grid of lines in direction ``d`` into ``flux`` (step 1 of the module).
+
+    The grid has ``resolution + 1`` lines per axis with spacing ``2 radius / resolution``,
+    shifted by ``(shift_x, shift_y)`` spacings, so it covers the bounding disk for any
+    shift; lines outside the disk are skipped. Chunk ``k`` of the rows adds into its own
+    accumulator of ``scratch`` and lists the patch sides it wrote, so no two threads write
+    one array; ``flux`` is then the sum over the chunks in chunk order, taken over the
+    listed sides only (an iteration with few lines does not pay for every patch), and
+    bit-identical for any thread count. Returns ``(lines cast, escaped RGB power)``.
+    """
+    cast, escaped = _transfer_parallel(bvh, bundle, d, resolution, shift_x, shift_y, state, scratch.flux,
+                                       scratch.touched, scratch.n_touched, scratch.marked)
+    _sum_chunks(scratch.flux, scratch.touched, scratch.n_touched, scratch.marked, flux)
+    return cast, escaped
+
+
+@parallel_jit
+def _transfer_parallel(bvh, bundle, d, resolution, shift_x, shift_y, state, chunk_flux, touched, n_touched, marked):
+    # the accumulators come flat: numba's parallel loops drop writes into the arrays of a tuple
+    n_chunks = chunk_flux.shape[0]
+    cast = np.zeros(n_chunks, dtype=np.int64)
+    escaped = np.zeros(n_chunks)
+    for chunk in prange(n_chunks):
+        _transfer_chunk(bvh, bundle, d, resolution, shift_x, shift_y, state, chunk_flux[chunk], touched[chunk],
+                        n_touched, marked[chunk], chunk, n_chunks, cast, escaped)
+    return cast.sum(), escaped.sum()
+
+
+@jit_noalloc
+def _mark(touched, n_touched, marked, chunk, p, side):
+    """Put patch side ``(p, side)`` on chunk ``chunk``'s list unless it is there."""
+    entry = 2 * p + side
+    if marked[entry] == 0:
+        marked[entry] = 1
+        touched[n_touched[chunk]] = entry
+        n_touched[chunk] += 1
+
+
+@jit
+def _transfer_chunk(bvh, bundle, direction, resolution, shift_x, shift_y, state, flux, touched, n_touched, marked,
+                    chunk, n_chunks, cast, escaped):
+    """The rows of chunk ``chunk`` of :func:`bundle_transfer`, into its accumulator ``flux``."""
     d = (direction[0], direction[1], direction[2])
     radius = bundle.radius
     spacing = 2.0 * radius / resolution
@@ -224,27 +259,43 @@ def _transfer_chunk(bvh, bundle, direction, resolution, shift_x, shift_y, state,
                 local = locate(bundle.tri_n[tri], hit_b1[k], hit_b2[k])[0]
                 hit_patch[k] = bundle.tri_patch_offset[tri] + local
                 hit_side[k] = side_towards(vec.row(bundle.tri_normal, tri), d)
+                # what transfer_line writes: the side facing +d of all but the last hit,
+                # the side facing -d of all but the first
+                if k + 1 < n:
+                    _mark(touched, n_touched, marked, chunk, hit_patch[k], hit_side[k])
+                if k > 0:
+                    _mark(touched, n_touched, marked, chunk, hit_patch[k], 1 - hit_side[k])
             escaped[chunk] += transfer_line(n, hit_patch, hit_side, state, flux, weight)
 
 
-@parallel_jit
-def sum_chunks(flux_chunks, flux):
-    """``flux = sum over chunks`` in chunk order (bit-identical for any thread count)."""
-    n_patches = flux.shape[0]
-    for p in prange(n_patches):
+@jit_noalloc
+def _sum_chunks(chunk_flux, touched, n_touched, marked, flux):
+    """``flux = sum of the chunks`` in chunk order over their listed sides; the accumulators are zeroed again."""
+    n_channels = flux.shape[2]
+    for p in range(flux.shape[0]):
         for side in range(2):
-            for c in range(flux.shape[2]):
-                total = 0.0
-                for k in range(flux_chunks.shape[0]):
-                    total += flux_chunks[k, p, side, c]
-                flux[p, side, c] = total
+            for c in range(n_channels):
+                flux[p, side, c] = 0.0
+    for k in range(chunk_flux.shape[0]):
+        for i in range(n_touched[k]):
+            entry = touched[k, i]
+            p, side = entry // 2, entry % 2
+            for c in range(n_channels):
+                flux[p, side, c] += chunk_flux[k, p, side, c]
+                chunk_flux[k, p, side, c] = 0.0
+            marked[k, entry] = 0
+        n_touched[k] = 0
 
 
-@parallel_jit
+@jit_noalloc
 def vertex_density(bundle, flux, density):
-    """Gouraud vertex values ``density[v] = area-weighted mean of flux / area`` over its patches."""
+    """Gouraud vertex values ``density[v] = area-weighted mean of flux / area`` over its patches.
+
+    One thread: about a millisecond at 25,000 patches, less than what a parallel region
+    costs on a loaded machine (waking its threads took 10-40 ms on the shared 2-core one).
+    """
     ptr, patches, weights = bundle.vertex_patch_ptr, bundle.vertex_patch, bundle.vertex_patch_weight
-    for v in prange(density.shape[0]):
+    for v in range(density.shape[0]):
         for side in range(2):
             for c in range(density.shape[2]):
                 total = 0.0

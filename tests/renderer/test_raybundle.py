@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from renderer.kernels.data import prepare_scene
-from renderer.kernels.raybundle import N_CHUNKS, bundle_reflect, bundle_transfer, transfer_line
+from renderer.kernels.raybundle import bundle_reflect, bundle_transfer, new_transfer_scratch, transfer_line
 from renderer.raybundle import RayBundleIteration, iteration_direction
 from renderer.scene.model import ROUGH_CONDUCTOR
 from tests.renderer.raybundle_scenes import ALBEDO, LE, box_quads, enclosure, scene_of_quads
@@ -52,27 +52,30 @@ def test_every_line_conserves_power_in_a_closed_scene():
     rng = np.random.default_rng(5)
     engine.state[:, 0] = rng.random((engine.patches.n_patches, 3))  # one-sided: backs stay dark
     engine.state[:, 1] = 0.0
+    scratch = new_transfer_scratch(engine.patches.n_patches, engine.state.shape[2])
     for iteration in range(5):
         d, sx, sy = iteration_direction(7, iteration)
-        flux_chunks = np.zeros((N_CHUNKS,) + engine.state.shape)
+        flux = np.full_like(engine.state, np.nan)  # every entry must be written
         cast, escaped = bundle_transfer(kernel_scene.bvh, engine.bundle, d, engine.lines, sx, sy, engine.state,
-                                        flux_chunks)
+                                        scratch, flux)
         assert cast > 0
         assert escaped == 0.0
         # the box's inner (back) sides receive from each other's dark backs only
         box = engine.patches.tri_patch_offset[12]
-        assert flux_chunks[:, box:, 1].sum() == 0.0
-        received = flux_chunks.sum()
+        assert flux[box:, 1].sum() == 0.0
+        received = flux.sum()
+        # the chunks' accumulators are left zero for the next transfer
+        assert not scratch.flux.any() and not scratch.marked.any() and not scratch.n_touched.any()
         # power sent into lines: per patch, state * (lines through it) * spacing^2; count the
         # lines through each front side by transferring a unit state instead
         unit = np.zeros_like(engine.state)
         unit[:, 0] = 1.0
-        counted = np.zeros_like(flux_chunks)
-        bundle_transfer(kernel_scene.bvh, engine.bundle, d, engine.lines, sx, sy, unit, counted)
+        counted = np.zeros_like(flux)
+        bundle_transfer(kernel_scene.bvh, engine.bundle, d, engine.lines, sx, sy, unit, scratch, counted)
         spacing2 = (2.0 * engine.bundle.radius / engine.lines) ** 2
         # a unit front state reaches exactly the sides facing a front: in this scene every
         # front faces a front, so the partner's count equals the sender's
-        sent = (engine.state[:, 0, :] * counted.sum(axis=0)[:, 0, :]).sum()
+        sent = (engine.state[:, 0, :] * counted[:, 0, :]).sum()
         assert received == pytest.approx(sent, rel=1e-12)
         assert counted.sum() / spacing2 == pytest.approx(round(counted.sum() / spacing2), abs=1e-6)
 
@@ -83,9 +86,9 @@ def test_reflection_of_a_uniform_field_scales_with_the_projected_area():
     expected = LE / (1.0 - ALBEDO)
     engine.state[:, 0] = expected
     d, sx, sy = iteration_direction(11, 0)
-    flux_chunks = np.zeros((N_CHUNKS,) + engine.state.shape)
-    bundle_transfer(kernel_scene.bvh, engine.bundle, d, engine.lines, sx, sy, engine.state, flux_chunks)
-    flux = flux_chunks.sum(axis=0)
+    flux = np.zeros_like(engine.state)
+    bundle_transfer(kernel_scene.bvh, engine.bundle, d, engine.lines, sx, sy, engine.state,
+                    new_transfer_scratch(engine.patches.n_patches, engine.state.shape[2]), flux)
     next_state = np.zeros_like(engine.state)
     bundle_reflect(kernel_scene, engine.bundle, engine.source, flux, d, iteration_direction(11, 1)[0], next_state)
     # diffuse: L_out = Le + 2 albedo flux / area. Summed over the patches, the lines' two ends
@@ -184,10 +187,10 @@ def test_first_shot_source_has_the_expectation_of_the_plain_first_bounce(one_thr
     bounces = []
     for iteration in range(1000):
         d, sx, sy = iteration_direction(21, iteration)
-        flux_chunks = np.zeros((N_CHUNKS,) + emission.shape)
-        bundle_transfer(kernel_scene.bvh, plain.bundle, d, plain.lines, sx, sy, emission, flux_chunks)
+        flux = np.zeros_like(emission)
+        bundle_transfer(kernel_scene.bvh, plain.bundle, d, plain.lines, sx, sy, emission, plain.scratch, flux)
         reflected = np.zeros_like(emission)
-        bundle_reflect(kernel_scene, plain.bundle, plain.source, flux_chunks.sum(axis=0), d, d_out, reflected)
+        bundle_reflect(kernel_scene, plain.bundle, plain.source, flux, d, d_out, reflected)
         bounces.append(_wall_means(plain, reflected - emission))
     sources = []
     for seed in range(120):
