@@ -249,7 +249,10 @@ class CombinedRenderer:
     least this times the pixel's squared mean; a guard for chains whose direct light comes
     from rare directions, which a short pilot misses: docs/combined.md, Limits),
     ``reuse_pilot`` (True: half of the pilot's BDPT batches enter the final image at the share
-    of :meth:`pilot_share_of`, the other half measures), and the ray-bundle options ``patches``, ``lines``, ``eye_spp``, ``burn_in``.
+    of :meth:`pilot_share_of`, the other half measures), and the ray-bundle options ``patches``,
+    ``lines``, ``eye_spp``, ``burn_in`` and ``first_shot_eye`` (first-shot sample pairs per pixel;
+    default one per eye sample, 16 against the ray-bundle technique's 64: BDPT renders the
+    direct light too, and the allocation sees the first shot's noise in ``var_f``).
     """
 
     def __init__(self, kernel_scene: KernelScene, seed: int = 0, weights: str = "prefix",
@@ -257,7 +260,8 @@ class CombinedRenderer:
                  bdpt_heuristic: str = "power", patches: int = 25_000, lines: int = 256, eye_spp: int = DEFAULT_EYE_SPP,
                  burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 8, cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
-                 pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True):
+                 pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,
+                 first_shot_eye: int | None = None):
         if weights not in WEIGHTINGS:
             raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
         if objective not in OBJECTIVES:
@@ -291,7 +295,8 @@ class CombinedRenderer:
         if reuse_pilot not in (True, False):  # 1 / 0 accepted, as the command line's --option gives them
             raise ValueError(f"combined: reuse_pilot must be true or false (1 or 0), got {reuse_pilot!r}")
         self.reuse_pilot = bool(reuse_pilot)
-        self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in)
+        self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in,
+                                   first_shot_eye=eye_spp if first_shot_eye is None else first_shot_eye)
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
         self.pilot: Pilot | None = None
@@ -420,7 +425,7 @@ class CombinedRenderer:
                                    np.where(np.isfinite(pilot.var_fixed), pilot.var_fixed, 0.0).ravel())
         round_budget = pilot.cost_bdpt * self.height * self.width
         if model.covered.any():
-            found = solve_pixels(model, pilot.cost_bdpt, pilot.cost_iteration, round_budget)
+            found = solve_pixels(model, pilot.cost_bdpt, pilot.cost_iteration, round_budget, tolerance=1e-4)
             rate, iterations, variance = found.sampler_counts.reshape(a.shape), found.iterations, found.variance
         else:  # nothing to weigh: BDPT alone
             rate, iterations, variance = np.ones(a.shape), 0.0, 0.0

@@ -8,8 +8,8 @@ When the render ends, the film holds the combined image and its predicted varian
 
 Options (``--option KEY=VALUE``): ``weights`` ("prefix" or "seed"), ``objective``,
 ``pilot_spp``, ``pilot_iterations``, ``min_spp``, ``bdpt_heuristic``, ``pool_bdpt``,
-``pool_bundles``, and the ray-bundle ``patches``, ``lines``, ``eye_spp``, ``burn_in``
-(see :class:`renderer.combined.CombinedRenderer`).
+``pool_bundles``, ``reuse_pilot``, and the ray-bundle ``patches``, ``lines``, ``eye_spp``,
+``burn_in``, ``first_shot_eye`` (see :class:`renderer.combined.CombinedRenderer`).
 """
 
 from __future__ import annotations
