@@ -142,8 +142,9 @@ def test_batch_cost_scatters_less_than_the_slope_of_the_last_two_sizes():
 
     Over 4000 simulated timings the slope's relative standard deviation is 1.7 times the
     noise and the fit's 0.5 times, with a bias of -0.4 % (the fit divides by noisy times).
-    The check asks for a factor 1.5 and a bias under 1 %, which sampling error (under 3 %
-    on each standard deviation, 0.1 % on the mean) cannot undo.
+    The check asks for a factor 1.5 and a bias under 1 %. Sampling error is under 3 % on
+    each standard deviation and 0.04 % on the mean, so both margins are more than 15
+    standard errors wide: a false failure below 1e-12 (the seed is fixed as well).
     """
     rng = np.random.default_rng(8)
     sizes = np.array([64, 128, 256, 512, 1024, 2048, 2048])
