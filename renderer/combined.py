@@ -204,7 +204,7 @@ class Pilot:
     var_bdpt: np.ndarray  # per-sample variance of BDPT's smooth class, [H, W]
     var_specular: np.ndarray  # per-sample variance BDPT's specular class adds, var(D + S) - var(S), [H, W]
     var_bundles: np.ndarray  # per-iteration variance of the ray-bundle image, [H, W]
-    var_fixed: np.ndarray  # variance of the ray-bundle image's part fixed for the run (first shot, eye samples), [H, W]
+    var_fixed: np.ndarray  # iteration floor: the fixed part's variance (first shot, eye samples) + squared bias, [H, W]
     mean: np.ndarray  # BDPT pilot mean (both classes), [H, W, 3]
     smooth_batches: np.ndarray  # [B, H, W, 3] one-sample images of the smooth class (the measuring batches)
     specular_batches: np.ndarray  # [B, H, W, 3]
@@ -384,7 +384,8 @@ class CombinedRenderer:
         iteration_seconds = (time.perf_counter() - timed) / (iterations - 1)
         var_bundles = box_filter(chain.variance().mean(axis=2) * iterations, self.pool_bundles)
         var_bundles = np.maximum(var_bundles, self.bundle_floor * mean.mean(axis=2) ** 2)
-        var_fixed = self._fixed_variance(chain)
+        var_fixed = self._fixed_variance(chain) + self._bundle_bias_squared(chain.image, smooth, mask,
+                                                                            var_bundles / iterations)
         for _ in range(max(BUNDLE_GAP, self.bundle_options["burn_in"] - chain.steps)):
             chain.step()
         cost_bdpt, cost_iteration = self.given_costs
@@ -408,6 +409,30 @@ class CombinedRenderer:
         fixed = (chain.eye.emission + chain.eye.direct).mean(axis=1).reshape(self.height, self.width, spp)
         own = fixed.var(axis=2, ddof=1) / spp
         return np.maximum(leave_one_out_pool(own, max(1, self.pool_bdpt)), 0.0)  # sums' rounding can dip below 0
+
+    def _bundle_bias_squared(self, bundles: np.ndarray, bdpt_batches: np.ndarray, mask: np.ndarray,
+                             bundles_variance: np.ndarray) -> np.ndarray:
+        """Squared bias of the ray-bundle image against BDPT's smooth class, pooled over ``pool_bundles`` pixels, [H, W].
+
+        Ray bundles converge to their patch-discretized answer: on glossy surfaces that can be
+        far from the true image, and no batch mean sees it. BDPT's pilot image of the smooth
+        class (what ray bundles estimate) is unbiased, so ``(pool(R) - pool(S))^2`` minus the two pooled means' variances estimates the squared
+        bias per channel (clamped at 0; mean over the channels). It is an error no iteration
+        removes, so it joins the iteration floor ``var_f``. The pilot's images are independent
+        of the main run's, so weights that read them keep the sum unbiased with respect to the
+        ray bundles' own limit.
+        """
+        radius = self.pool_bundles
+        batches = bdpt_batches.shape[0]
+        pixels = box_filter(mask.astype(np.float64), radius) * (2 * radius + 1) ** 2
+        per_sample = bdpt_batches.var(axis=0, ddof=1)
+        squared = np.zeros((self.height, self.width))
+        for c in range(3):
+            difference = (masked_pool(bundles[..., c], mask, radius)
+                          - masked_pool(bdpt_batches[..., c].mean(axis=0), mask, radius))
+            noise = masked_pool(per_sample[..., c], mask, radius) / (batches * np.maximum(pixels, 1.0))
+            squared += np.maximum(difference * difference - noise - bundles_variance, 0.0) / 3.0
+        return squared
 
     # -- 2. allocation --------------------------------------------------------------------
 
