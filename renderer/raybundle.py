@@ -202,7 +202,7 @@ class RayBundleIteration:
         Fixed primary hits per pixel (stratified, box filter).
     eye_per_iteration
         Primary hits per pixel gathered in one iteration (a divisor of ``eye_spp``; default
-        ``gcd(eye_spp, 4)``): iteration n gathers the subset ``k = n (mod m)``,
+        ``gcd(eye_spp, 4)``): iteration n gathers block ``n mod m`` of the pixel's hits,
         ``m = eye_spp / eye_per_iteration``, so every fixed hit enters the running average
         equally often. An iteration's noise is shared by the hits of a pixel (they read
         the same patches), so gathering all of them each time buys little but costs
@@ -310,8 +310,9 @@ class RayBundleIteration:
         The image is gathered at this iteration's ``eye_per_iteration`` hits per pixel.
         """
         self._transfer()
-        stride = self.eye_spp // self.eye_per_iteration
-        bundle_gather(self.kernel_scene, self.eye, self.eye_spp, self.steps % stride, stride, self.density,
+        blocks = self.eye_spp // self.eye_per_iteration
+        first = (self.steps % blocks) * self.eye_per_iteration
+        bundle_gather(self.kernel_scene, self.eye, self.eye_spp, first, self.eye_per_iteration, self.density,
                       self.direction, self._frame)
         frame = self._frame.reshape(self.height, self.width, 3).copy()
         self._advance()

@@ -119,6 +119,24 @@ def radical_inverse_2(k):
 
 
 @jit_noalloc
+def sobol_2(k):
+    """Point ``k`` of the second dimension of Sobol's sequence (generator: Pascal's triangle mod 2).
+
+    With :func:`radical_inverse_2` as the first dimension this is the base-2 (0, 2)-sequence:
+    every aligned block of ``2^a`` consecutive points is a (0, a, 2)-net, one point in each
+    elementary box of area ``2^-a``.
+    """
+    direction = 1 << 31
+    bits = 0
+    while k > 0:
+        if k & 1:
+            bits ^= direction
+        k >>= 1
+        direction ^= direction >> 1
+    return bits / 4294967296.0
+
+
+@jit_noalloc
 def _n_blocks(n):
     return (n + BLOCK - 1) // BLOCK
 
@@ -432,33 +450,31 @@ def _interpolate(eye, s, density, side, first):
 
 
 @jit
-def bundle_gather(scene, eye, eye_spp, first, stride, density, d_in, image):
-    """The eye image of one iteration: ``image[pixel]`` = mean of the pixel's samples ``first, first + stride, ...``.
+def bundle_gather(scene, eye, eye_spp, first, count, density, d_in, image):
+    """The eye image of one iteration: ``image[pixel]`` = mean of the pixel's samples ``first .. first + count - 1``.
 
-    ``stride = 1, first = 0`` gathers all ``eye_spp`` samples; a larger ``stride`` gathers
-    the subset ``k = first (mod stride)`` of them (the engine rotates ``first``).
+    ``first = 0, count = eye_spp`` gathers all of them; the engine rotates over blocks.
     """
     _gather_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
-        scene.max_depth, scene.rr_depth, eye, eye_spp, first, stride, density, d_in, image)
+        scene.max_depth, scene.rr_depth, eye, eye_spp, first, count, density, d_in, image)
 
 
 @parallel_jit
-def _gather_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, eye, eye_spp, first, stride,
+def _gather_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, eye, eye_spp, first, count,
                      density, d_in, image):
     n = image.shape[0]
     for block in prange(_n_blocks(n)):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
         for pixel in range(block * BLOCK, min(n, (block + 1) * BLOCK)):
-            _gather_pixel(scene, eye, eye_spp, first, stride, density, d_in, image, pixel)
+            _gather_pixel(scene, eye, eye_spp, first, count, density, d_in, image, pixel)
 
 
 @jit_noalloc
-def _gather_pixel(scene, eye, eye_spp, first, stride, density, d_in, image, pixel):
+def _gather_pixel(scene, eye, eye_spp, first, count, density, d_in, image, pixel):
     total = (0.0, 0.0, 0.0)
-    count = 0
-    for s in range(pixel * eye_spp + first, (pixel + 1) * eye_spp, stride):
+    start = pixel * eye_spp + first
+    for s in range(start, start + count):
         total = vec.add(total, gather_sample(scene, eye, s, density, d_in)[0])
-        count += 1
     for c in range(3):
         image[pixel, c] = total[c] / count
 
@@ -495,14 +511,14 @@ def find_eye_samples(scene, bundle, eye_spp, seed, patch, triangle, side, vertex
                      normal_g, normal_s, to_eye, emission, position):
     """Trace the fixed primary rays: ``eye_spp`` samples per pixel, row-major.
 
-    The samples of pixel i are the Hammersley points ``(k / K, radical_inverse_2(k))``,
-    k < K = eye_spp, shifted modulo 1 by a uniform ``(u, v)`` drawn from
+    The samples of pixel i are the first K = eye_spp points ``(radical_inverse_2(k),
+    sobol_2(k))`` of the (0, 2)-sequence, shifted modulo 1 by a uniform ``(u, v)`` drawn from
     ``sample_key(seed, i, 0)``: each point alone is uniform on the pixel (so every sample is
-    unbiased), and both projections stay evenly spaced, so edges along the image axes (a
-    lamp seen edge-on is a strip a pixel high) are stratified K-fold; every ``m``-th sample
-    (``m`` a power of two dividing K) is again such a set, which the iteration's rotating
-    subsets of eye samples use. A sample on the back of a one-sided surface, or seeing
-    nothing, gets ``patch = -1``.
+    unbiased); for K a power of two both projections are evenly spaced, so edges along the
+    image axes (a lamp seen edge-on is a strip a pixel high) are stratified K-fold, and every
+    aligned block of a power-of-two count is again stratified, which the iteration's
+    rotating blocks of eye samples use. A sample on the back of a one-sided surface, or
+    seeing nothing, gets ``patch = -1``.
     """
     _eye_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
         scene.max_depth, scene.rr_depth, bundle, eye_spp, seed, patch, triangle, side, vertex, vertex_weight, normal_g, normal_s,
@@ -526,8 +542,8 @@ def _eye_sample(scene, bundle, pixel, k, eye_spp, s, seed, stack, patch, triangl
     """Row ``s`` of the eye samples: sample ``k`` of ``pixel``."""
     cam, mesh = scene.camera, scene.mesh
     key = sample_key(seed, pixel, 0)
-    u = uniform(key, 0) + k / eye_spp
-    v = uniform(key, 1) + radical_inverse_2(k)
+    u = uniform(key, 0) + radical_inverse_2(k)
+    v = uniform(key, 1) + sobol_2(k)
     o, d = generate_ray(cam, pixel // cam.width, pixel % cam.width, u - math.floor(u), v - math.floor(v))
     tri, _, b1, b2 = closest_hit(scene.bvh, o, d, 0.0, np.inf, stack)
     patch[s] = -1

@@ -10,7 +10,15 @@ import numpy as np
 import pytest
 
 from renderer.kernels.data import prepare_scene
-from renderer.kernels.raybundle import bundle_reflect, bundle_transfer, new_transfer_scratch, transfer_line
+from renderer.kernels.raybundle import (
+    bundle_gather,
+    bundle_reflect,
+    bundle_transfer,
+    new_transfer_scratch,
+    radical_inverse_2,
+    sobol_2,
+    transfer_line,
+)
 from renderer.raybundle import RayBundleIteration, iteration_direction
 from renderer.scene.model import ROUGH_CONDUCTOR
 from tests.renderer.raybundle_scenes import ALBEDO, LE, box_quads, enclosure, scene_of_quads
@@ -230,6 +238,43 @@ def test_first_shot_of_diffuse_patches_is_cached_and_equals_the_sum_over_its_sam
         np.testing.assert_allclose(cached, summed, rtol=1e-12, atol=1e-300)
 
 
+def test_rotating_eye_blocks_cover_every_eye_sample_once_per_rotation():
+    # iteration n gathers block n mod m of each pixel's samples; over m iterations with the
+    # same densities the mean is the gather of all eye_spp samples, and the engine's default
+    # takes 4 of 16 per iteration
+    kernel_scene, _ = prepare_scene(enclosure())
+    engine = RayBundleIteration(kernel_scene, patches=300, lines=16, eye_spp=16, burn_in=2, seed=3)
+    assert engine.eye_per_iteration == 4
+    engine.iterate(1)
+    density = np.random.default_rng(8).random(engine.density.shape)
+    n_pixels = engine.width * engine.height
+    every = np.empty((n_pixels, 3))
+    bundle_gather(kernel_scene, engine.eye, 16, 0, 16, density, engine.direction, every)
+    blocks = []
+    for first in range(0, 16, 4):
+        blocks.append(np.empty((n_pixels, 3)))
+        bundle_gather(kernel_scene, engine.eye, 16, first, 4, density, engine.direction, blocks[-1])
+    np.testing.assert_allclose(np.mean(blocks, axis=0), every, rtol=1e-12)
+    assert not np.allclose(blocks[0], blocks[1])  # the blocks see other points of the pixels
+
+
+def test_eye_sample_positions_are_stratified_in_both_axes_also_per_block():
+    # the (0, 2)-sequence of a pixel: for K a power of two both coordinates of the first K
+    # points are a permutation of the K evenly spaced points j / K, and so are those of every
+    # aligned block of 4 (j / 4 plus the block's offset), and the block is a (0, 2, 2)-net
+    for count in (4, 16, 64):
+        points = np.array([(radical_inverse_2(k), sobol_2(k)) for k in range(count)])
+        for axis in range(2):
+            np.testing.assert_allclose(np.sort(points[:, axis]), np.arange(count) / count, atol=1e-15)
+        for block in points.reshape(-1, 4, 2):
+            for axis in range(2):
+                np.testing.assert_allclose(np.diff(np.sort(block[:, axis])), 0.25, atol=1e-15)
+            # one point in each quarter-area box of the four shapes 1 x 1/4, 1/2 x 1/2, 1/4 x 1
+            for nx in (1, 2, 4):
+                cells = {(int(x * nx), int(y * 4 // nx)) for x, y in block}
+                assert len(cells) == 4
+
+
 def test_image_does_not_depend_on_the_thread_count():
     kernel_scene, _ = prepare_scene(scene_of_quads([box_quads(1.0, inward=True), box_quads(0.4, inward=False)],
                                            [True, False]))
@@ -259,6 +304,6 @@ def test_runs_are_reproducible_and_seeds_differ():
 
 def test_bad_options_name_the_parameter():
     kernel_scene, _ = prepare_scene(enclosure())
-    for name, value in (("lines", 0), ("eye_spp", 1.5), ("burn_in", -1), ("patches", 3)):
+    for name, value in (("lines", 0), ("eye_spp", 1.5), ("burn_in", -1), ("patches", 3), ("eye_per_iteration", 3)):
         with pytest.raises(ValueError, match=name):
             RayBundleIteration(kernel_scene, **{name: value})
