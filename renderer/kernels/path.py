@@ -11,6 +11,10 @@ the two densities in solid angle, so each light path is counted once in expectat
 Random dimensions of a sample: 0-1 pixel jitter, then per vertex ``DIMS_PER_VERTEX``
 numbers (light choice, light point 2, BSDF lobe, BSDF direction 2, roulette).
 
+The ``LANES`` samples of a pixel are traced side by side (:func:`trace_paths`): their rays of
+one depth go through the BVH as one packet (:mod:`renderer.kernels.packet`), which finds for
+each the hit a ray traced alone would find. Samples reach the film in sample order.
+
 A sample whose estimate is NaN or infinite is counted in ``bad`` and added as 0: it never
 reaches the film.
 """
@@ -18,6 +22,7 @@ reaches the film.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import prange, set_parallel_chunksize
@@ -26,7 +31,7 @@ from misseries.kernels.weights import power_pair_weight
 
 from . import vec
 from .bsdf import bsdf_eval_pdf, bsdf_sample, has_nondelta
-from .bvh import any_hit, closest_hit, new_stack
+from .bvh import any_hit, new_stack
 from .camera import generate_ray
 from .data import KernelScene
 from .film import add_sample
@@ -34,6 +39,7 @@ from .frame import frame_from_normal, to_local, to_world
 from .geometry import offset_origin, surface_point
 from .jit import jit, jit_inline, jit_noalloc, parallel_jit
 from .lights import emitted, light_pdf_a, sample_light_point
+from .packet import LANES, clear_lane, new_packet, packet_closest_hit, packet_direction, set_ray
 from .rng import sample_key, uniform
 
 DIMS_PER_VERTEX = 7
@@ -41,59 +47,125 @@ _SHADOW_EPS = 1e-6  # shadow rays stop this relative distance short of the light
 _PIXELS_PER_CHUNK = 64  # threads take pixels in chunks this size as they get free
 
 
+class PathLanes(NamedTuple):
+    """State of the paths of one packet, one row per lane."""
+
+    key: np.ndarray  # [LANES] uint64 sample keys
+    throughput: np.ndarray  # [LANES, 3]
+    total: np.ndarray  # [LANES, 3] radiance gathered so far
+    prev_pdf_w: np.ndarray  # [LANES] solid-angle density of the last BSDF sample
+    prev_delta: np.ndarray  # [LANES] bool: was it a delta lobe (or the camera ray)
+    depth: np.ndarray  # [LANES] int64 segments so far, the one being traced included
+    rays: np.ndarray  # [LANES] int64 rays traced
+
+
+@jit
+def new_path_lanes():
+    """Scratch state of one packet of paths."""
+    return PathLanes(np.zeros(LANES, dtype=np.uint64), np.zeros((LANES, 3)), np.zeros((LANES, 3)), np.zeros(LANES),
+                     np.zeros(LANES, dtype=np.bool_), np.zeros(LANES, dtype=np.int64), np.zeros(LANES, dtype=np.int64))
+
+
 @jit_noalloc
-def trace_path(scene, key, row, col, stack):
-    """Radiance estimate of one pixel sample and the number of rays traced."""
+def trace_paths(scene, seed, pixel, first_sample, n_paths, lanes, packet, stack):
+    """Samples ``first_sample .. first_sample + n_paths - 1`` (n_paths <= LANES) of one pixel.
+
+    The samples' paths advance together, one segment each per step, so that their rays
+    are traced as one packet (:func:`renderer.kernels.packet.packet_closest_hit`). Each
+    path is the same estimator and uses the same random numbers as when traced alone:
+    afterwards ``lanes.total[k]`` is the radiance estimate of sample ``first_sample + k``
+    and ``lanes.rays[k]`` the number of rays it traced.
+    """
+    camera, bvh = scene.camera, scene.bvh
+    row, col = pixel // camera.width, pixel % camera.width
+    for k in range(LANES):
+        if k >= n_paths:
+            clear_lane(packet, k)
+            continue
+        key = sample_key(seed, pixel, first_sample + k)
+        o, d = generate_ray(camera, row, col, uniform(key, 0), uniform(key, 1))
+        set_ray(packet, k, o, d, np.inf)
+        lanes.key[k] = key
+        for c in range(3):
+            lanes.throughput[k, c] = 1.0
+            lanes.total[k, c] = 0.0
+        lanes.prev_pdf_w[k] = 0.0
+        lanes.prev_delta[k] = True  # the camera ray: emitters seen directly get weight 1
+        lanes.depth[k] = 1
+        lanes.rays[k] = 0
+    n_alive = n_paths
+    while n_alive > 0:
+        packet_closest_hit(bvh, packet, stack)
+        for k in range(LANES):
+            if packet.best_t[k] < 0.0:  # no path in this lane
+                continue
+            lanes.rays[k] += 1
+            slot = packet.best_j[k]
+            alive = False
+            if slot >= 0:
+                alive, o, d, traced = _vertex(scene, lanes, k, packet_direction(packet, k), bvh.tri_index[slot],
+                                              packet.best_t[k], packet.best_b1[k], packet.best_b2[k], stack)
+                lanes.rays[k] += traced
+            if alive:
+                set_ray(packet, k, o, d, np.inf)
+            else:
+                clear_lane(packet, k)
+                n_alive -= 1
+
+
+@jit_inline
+def _vertex(scene, lanes, k, d, tri, t, b1, b2, stack):
+    """Lane ``k``'s path at its hit: emission, NEE, then BSDF sample and roulette.
+
+    Returns whether the path goes on, the next ray and the rays NEE traced.
+    """
     mesh, mats, radiance = scene.mesh, scene.materials, scene.emitters.radiance
     max_depth, rr_depth = scene.max_depth, scene.rr_depth
-    o, d = generate_ray(scene.camera, row, col, uniform(key, 0), uniform(key, 1))
-    throughput = (1.0, 1.0, 1.0)
-    total = (0.0, 0.0, 0.0)
-    prev_pdf_w, prev_delta = 0.0, True  # the camera ray: emitters seen directly get weight 1
-    depth = 1
-    rays = 0
-    while True:
-        tri, t, b1, b2 = closest_hit(scene.bvh, o, d, 0.0, np.inf, stack)
-        rays += 1
-        if tri < 0:
-            break
-        p, n_g, n_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
-        wi_world = vec.neg(d)
-        emitter = mesh.emitter[tri]
-        if emitter >= 0:
-            le = emitted(radiance, emitter, n_s, wi_world)
-            if not vec.is_black(le):
-                weight = 1.0
-                if not prev_delta:
-                    cos_light = abs(vec.dot(n_g, wi_world))
-                    pdf_light_w = light_pdf_a(scene, tri) * t * t / cos_light if cos_light > 0.0 else 0.0
-                    weight = power_pair_weight(prev_pdf_w, pdf_light_w, 2.0)
-                total = vec.add(total, vec.scale(vec.mul(throughput, le), weight))
-        if max_depth >= 0 and depth >= max_depth:
-            break
+    key, depth = lanes.key[k], lanes.depth[k]
+    throughput = (lanes.throughput[k, 0], lanes.throughput[k, 1], lanes.throughput[k, 2])
+    total = (lanes.total[k, 0], lanes.total[k, 1], lanes.total[k, 2])
+    p, n_g, n_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
+    wi_world = vec.neg(d)
+    emitter = mesh.emitter[tri]
+    if emitter >= 0:
+        le = emitted(radiance, emitter, n_s, wi_world)
+        if not vec.is_black(le):
+            weight = 1.0
+            if not lanes.prev_delta[k]:
+                cos_light = abs(vec.dot(n_g, wi_world))
+                pdf_light_w = light_pdf_a(scene, tri) * t * t / cos_light if cos_light > 0.0 else 0.0
+                weight = power_pair_weight(lanes.prev_pdf_w[k], pdf_light_w, 2.0)
+            total = vec.add(total, vec.scale(vec.mul(throughput, le), weight))
+    alive, traced = False, 0
+    o = p
+    if not (max_depth >= 0 and depth >= max_depth):
         m = mesh.material[tri]
         frame = frame_from_normal(n_s)
         wi = to_local(frame, wi_world)
         base = 2 + DIMS_PER_VERTEX * (depth - 1)
         if has_nondelta(mats, m):
             contribution, traced = _next_event(scene, frame, p, n_g, wi, m, key, base, stack)
-            rays += traced
             total = vec.add(total, vec.mul(throughput, contribution))
         wo, weight, pdf_w, delta = bsdf_sample(mats, m, wi, uniform(key, base + 3), uniform(key, base + 4),
                                               uniform(key, base + 5))
-        if vec.is_black(weight):
-            break
-        throughput = vec.mul(throughput, weight)
-        d = to_world(frame, wo)
-        o = offset_origin(p, n_g, d)
-        prev_pdf_w, prev_delta = pdf_w, delta
-        depth += 1
-        if depth > rr_depth:
-            q = min(vec.max_component(throughput), 0.95)
-            if uniform(key, base + 6) >= q:
-                break
-            throughput = vec.scale(throughput, 1.0 / q)
-    return total, rays
+        if not vec.is_black(weight):
+            throughput = vec.mul(throughput, weight)
+            d = to_world(frame, wo)
+            o = offset_origin(p, n_g, d)
+            lanes.prev_pdf_w[k], lanes.prev_delta[k] = pdf_w, delta
+            depth += 1
+            alive = True
+            if depth > rr_depth:
+                q = min(vec.max_component(throughput), 0.95)
+                if uniform(key, base + 6) >= q:
+                    alive = False
+                else:
+                    throughput = vec.scale(throughput, 1.0 / q)
+    lanes.depth[k] = depth
+    for c in range(3):
+        lanes.throughput[k, c] = throughput[c]
+        lanes.total[k, c] = total[c]
+    return alive, o, d, traced
 
 
 @jit_inline
@@ -165,10 +237,15 @@ def _render_pass_parallel(mesh, materials, emitters, bvh, lights, camera, max_de
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
         row, col = pixel // width, pixel % width
         stack = new_stack()
-        for s in range(sample_start, sample_start + n_samples):
-            key = sample_key(seed, pixel, s)
-            value, traced = trace_path(scene, key, row, col, stack)
-            rays[pixel] += traced
-            if not add_sample(total, total_sq, count, row, col, value):
-                bad[pixel] += 1
-                add_sample(total, total_sq, count, row, col, (0.0, 0.0, 0.0))
+        packet = new_packet()
+        lanes = new_path_lanes()
+        end = sample_start + n_samples
+        for first in range(sample_start, end, LANES):
+            n_paths = min(LANES, end - first)
+            trace_paths(scene, seed, pixel, first, n_paths, lanes, packet, stack)
+            for k in range(n_paths):  # in sample order: the film's sums do not depend on the packets
+                rays[pixel] += lanes.rays[k]
+                value = (lanes.total[k, 0], lanes.total[k, 1], lanes.total[k, 2])
+                if not add_sample(total, total_sq, count, row, col, value):
+                    bad[pixel] += 1
+                    add_sample(total, total_sq, count, row, col, (0.0, 0.0, 0.0))

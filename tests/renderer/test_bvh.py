@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from renderer.kernels import bvh as B
+from renderer.kernels import packet as P
 from renderer.kernels.jit import jit
 
 
@@ -104,6 +105,72 @@ def test_closest_and_any_hit_match_brute_force(n_tris, clustered):
             assert tri[i] == idx[0] or ts[1] == pytest.approx(ts[0], rel=1e-12)  # ties: either triangle
             assert blocked[i]
     assert n_hits > 400
+
+
+@jit
+def _packet_many(bvh, origins, dirs, t_max, n_lanes):
+    """Closest hits of consecutive rays in packets of ``n_lanes`` (<= LANES) lanes."""
+    n = origins.shape[0]
+    tri = np.full(n, -1, dtype=np.int64)
+    t = np.full(n, np.inf)
+    b1 = np.zeros(n)
+    b2 = np.zeros(n)
+    stack = B.new_stack()
+    packet = P.new_packet()
+    for first in range(0, n, n_lanes):
+        for k in range(P.LANES):
+            i = first + k
+            if k < n_lanes and i < n:
+                P.set_ray(packet, k, (origins[i, 0], origins[i, 1], origins[i, 2]),
+                          (dirs[i, 0], dirs[i, 1], dirs[i, 2]), t_max[i])
+            else:
+                P.clear_lane(packet, k)
+        P.packet_closest_hit(bvh, packet, stack)
+        for k in range(min(n_lanes, n - first)):
+            j = packet.best_j[k]
+            if j >= 0:
+                i = first + k
+                tri[i], t[i], b1[i], b2[i] = bvh.tri_index[j], packet.best_t[k], packet.best_b1[k], packet.best_b2[k]
+    return tri, t, b1, b2
+
+
+@jit
+def _closest_many_full(bvh, origins, dirs, t_max):
+    n = origins.shape[0]
+    out = np.empty((n, 4))
+    stack = B.new_stack()
+    for i in range(n):
+        o = (origins[i, 0], origins[i, 1], origins[i, 2])
+        d = (dirs[i, 0], dirs[i, 1], dirs[i, 2])
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = B.closest_hit(bvh, o, d, 0.0, t_max[i], stack)
+    return out
+
+
+@pytest.mark.parametrize("n_tris,clustered", [(1, False), (7, False), (300, False), (3000, True)])
+@pytest.mark.parametrize("n_lanes", [1, 3, 4])
+def test_packet_closest_hit_matches_single_rays_and_brute_force(n_tris, clustered, n_lanes):
+    """Each lane of a packet finds the single-ray hit (same t and barycentrics), whatever its companions."""
+    rng = np.random.default_rng(n_tris + 17)
+    positions, triangles = soup(rng, n_tris, clustered=clustered)
+    bvh = B.build_bvh(positions, triangles)
+    origins, dirs = rays(rng, 2000, positions, triangles)
+    t_max = np.where(rng.random(2000) < 0.5, np.inf, rng.random(2000))
+    tri, t, b1, b2 = _packet_many(bvh, origins, dirs, t_max, n_lanes)
+    single = _closest_many_full(bvh, origins, dirs, t_max)
+    hit = single[:, 0] >= 0
+    assert hit.sum() > 400 or n_tris < 300
+    assert np.array_equal(tri >= 0, hit)
+    assert np.array_equal(t, single[:, 1])
+    same = tri == single[:, 0]
+    assert np.array_equal(b1[same], single[same, 2]) and np.array_equal(b2[same], single[same, 3])
+    for i in np.flatnonzero(~same):  # only at a tie: another triangle at the very same distance
+        ts, idx = brute_force(positions, triangles, origins[i], dirs[i], 0.0, t_max[i])
+        assert tri[i] in idx[ts == ts[0]]
+    for i in range(0, 2000, 50):
+        ts, idx = brute_force(positions, triangles, origins[i], dirs[i], 0.0, t_max[i])
+        assert (len(ts) == 0) == (tri[i] < 0)
+        if len(ts):
+            assert t[i] == pytest.approx(ts[0], rel=1e-12)
 
 
 def test_all_hits_are_every_crossing_sorted():

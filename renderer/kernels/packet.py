@@ -1,0 +1,251 @@
+"""Four rays at once through the four-wide BVH: closest hits with explicit SIMD lanes.
+
+A path tracer's rays of one pixel (its samples at the same depth) are traced as a packet
+of ``LANES`` rays: one traversal visits every node that any lane enters, and the box and
+triangle tests of the four lanes run as one vector operation on ``<4 x double>`` LLVM
+vectors. The lanes are written with numba intrinsics because numba compiles with LLVM's
+SLP vectoriser off and fully unrolls four-trip loops before the loop vectoriser sees them,
+so four lanes of ordinary scalar code stay scalar (measured: 2x slower than one ray at a
+time). Every vector operation is the scalar one of :mod:`renderer.kernels.bvh` in the same
+order, with no fused multiply-add, so each lane finds the hit that
+:func:`renderer.kernels.bvh.closest_hit` finds (exactly, up to the choice between two
+triangles at the same distance).
+
+On the shipped scenes a lane takes part in 40-80 % of the node visits of its packet and
+in 15-40 % of its triangle tests; the cheaper arithmetic still makes a packet of four
+path-tracer rays 1.5x (room) to 2x (Cornell boxes) faster than four single rays.
+
+The packet is a :class:`Packet` of arrays (from :func:`new_packet`): ``ray`` holds origin,
+direction and inverse direction as twelve blocks of four lanes (``o_x[0:4]``,
+``o_y[4:8]``, ..., ``d_x[12:16]``, ..., ``1/d_x[24:28]``, ...). A caller writes the rays
+with :func:`set_ray` and their far limits into ``best_t`` (-1 for a lane without a ray),
+calls :func:`packet_closest_hit`, then reads ``best_j`` (BVH slot, -1 on a miss), ``best_t``,
+``best_b1`` and ``best_b2`` per lane.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+from .bvh import _leaf_range, _ordered, _push_if
+from .jit import jit, jit_inline, jit_noalloc
+
+LANES = 4
+_RAY_D = 12  # offsets of the direction and inverse-direction blocks in Packet.ray
+_RAY_INV_D = 24
+_F64 = ir.DoubleType()
+_I32 = ir.IntType(32)
+_V4 = ir.VectorType(_F64, LANES)
+_VI4 = ir.VectorType(ir.IntType(64), LANES)
+
+
+class Packet(NamedTuple):
+    """Rays and nearest hits of one packet (see the module docstring)."""
+
+    ray: np.ndarray  # [36] float64: o, d, 1/d, each as x, y, z blocks of LANES
+    best_t: np.ndarray  # [LANES] float64: far limit in, nearest hit distance out
+    best_j: np.ndarray  # [LANES] int64: BVH slot of the nearest hit, -1 for none
+    best_b1: np.ndarray  # [LANES] float64 barycentric coordinates of the nearest hit
+    best_b2: np.ndarray
+
+
+@jit
+def new_packet():
+    """Scratch arrays of one packet (one per thread or pixel)."""
+    return Packet(np.ones(36), np.full(LANES, -1.0), np.full(LANES, -1, dtype=np.int64), np.zeros(LANES),
+                  np.zeros(LANES))
+
+
+@jit_inline
+def set_ray(packet, lane, o, d, t_max):
+    """Put the ray ``o + t d``, t in (0, t_max), into ``lane``."""
+    ray = packet.ray
+    for axis in range(3):
+        ray[4 * axis + lane] = o[axis]
+        ray[_RAY_D + 4 * axis + lane] = d[axis]
+    packet.best_t[lane] = t_max
+
+
+@jit_inline
+def packet_direction(packet, lane):
+    """Direction of ``lane``'s ray."""
+    ray = packet.ray
+    return ray[_RAY_D + lane], ray[_RAY_D + 4 + lane], ray[_RAY_D + 8 + lane]
+
+
+@jit_inline
+def clear_lane(packet, lane):
+    """Leave ``lane`` without a ray: it enters no box and hits nothing."""
+    packet.best_t[lane] = -1.0
+
+
+def _data(context, builder, array_type, array):
+    return context.make_array(array_type)(context, builder, array).data
+
+
+def _load4(builder, data, offset, vector_type=_V4):
+    pointer = builder.bitcast(cgutils.gep(builder, data, offset), vector_type.as_pointer())
+    return builder.load(pointer, align=8)
+
+
+def _store4(builder, value, data, offset, vector_type=_V4):
+    pointer = builder.bitcast(cgutils.gep(builder, data, offset), vector_type.as_pointer())
+    builder.store(value, pointer, align=8)
+
+
+def _splat(builder, scalar, vector_type=_V4):
+    vector = ir.Constant(vector_type, ir.Undefined)
+    for lane in range(LANES):
+        vector = builder.insert_element(vector, scalar, ir.Constant(_I32, lane))
+    return vector
+
+
+def _min(builder, x, y):
+    """numba's ``min(x, y)`` lane by lane: y where y < x, else x."""
+    return builder.select(builder.fcmp_ordered("<", y, x), y, x)
+
+
+def _max(builder, x, y):
+    """numba's ``max(x, y)`` lane by lane: y where y > x, else x."""
+    return builder.select(builder.fcmp_ordered(">", y, x), y, x)
+
+
+@intrinsic
+def _nearest_entry(typingctx, box, lane, ray, best_t):
+    """Least entry distance of the packet's rays into child box ``lane`` (inf if none enters).
+
+    Per ray the slab test of ``bvh._lane_entry`` on (0, best_t), then the minimum over rays.
+    """
+    signature = types.float64(box, lane, ray, best_t)
+
+    def codegen(context, builder, sig, args):
+        box_data = _data(context, builder, sig.args[0], args[0])
+        ray_data = _data(context, builder, sig.args[2], args[2])
+        best_t_data = _data(context, builder, sig.args[3], args[3])
+        child = args[1]
+
+        def corner(offset):
+            index = builder.add(child, ir.Constant(child.type, offset))
+            return _splat(builder, builder.load(builder.gep(box_data, [index])))
+
+        near, far = [], []
+        for axis in range(3):
+            origin = _load4(builder, ray_data, 4 * axis)
+            inv_d = _load4(builder, ray_data, _RAY_INV_D + 4 * axis)
+            ta = builder.fmul(builder.fsub(corner(4 * axis), origin), inv_d)
+            tb = builder.fmul(builder.fsub(corner(12 + 4 * axis), origin), inv_d)
+            near.append(_min(builder, ta, tb))
+            far.append(_max(builder, ta, tb))
+        zero = ir.Constant(_V4, [0.0] * LANES)
+        t0 = _max(builder, _max(builder, zero, near[0]), _max(builder, near[1], near[2]))
+        t1 = _min(builder, _min(builder, _load4(builder, best_t_data, 0), far[0]), _min(builder, far[1], far[2]))
+        entry = builder.select(builder.fcmp_ordered("<=", t0, t1), t0, ir.Constant(_V4, [np.inf] * LANES))
+        lanes = [builder.extract_element(entry, ir.Constant(_I32, k)) for k in range(LANES)]
+        return _min(builder, _min(builder, lanes[0], lanes[1]), _min(builder, lanes[2], lanes[3]))
+
+    return signature, codegen
+
+
+@intrinsic
+def _hit_triangle(typingctx, tri, slot, ray, best_t, best_j, best_b1, best_b2):
+    """Moller-Trumbore of one triangle row against every lane; keeps the nearer hits.
+
+    The arithmetic of ``bvh._hit_triangle``; a lane's hit counts when det != 0, b1, b2 and
+    b1 + b2 lie in [0, 1] and 0 < t < best_t (a NaN fails every test, as in the scalar code).
+    """
+    signature = types.void(tri, slot, ray, best_t, best_j, best_b1, best_b2)
+
+    def codegen(context, builder, sig, args):
+        tri_data = _data(context, builder, sig.args[0], args[0])
+        ray_data = _data(context, builder, sig.args[2], args[2])
+        best_t_data, best_j_data, b1_data, b2_data = (_data(context, builder, sig.args[i], args[i]) for i in (3, 4, 5, 6))
+        v0x, v0y, v0z, e1x, e1y, e1z, e2x, e2y, e2z = (
+            _splat(builder, builder.load(cgutils.gep(builder, tri_data, i))) for i in range(9))
+        ox, oy, oz = (_load4(builder, ray_data, 4 * axis) for axis in range(3))
+        dx, dy, dz = (_load4(builder, ray_data, _RAY_D + 4 * axis) for axis in range(3))
+        mul, sub, add = builder.fmul, builder.fsub, builder.fadd
+
+        def dot(ax, ay, az, bx, by, bz):
+            return add(add(mul(ax, bx), mul(ay, by)), mul(az, bz))
+
+        px = sub(mul(dy, e2z), mul(dz, e2y))
+        py = sub(mul(dz, e2x), mul(dx, e2z))
+        pz = sub(mul(dx, e2y), mul(dy, e2x))
+        det = dot(e1x, e1y, e1z, px, py, pz)
+        one = ir.Constant(_V4, [1.0] * LANES)
+        zero = ir.Constant(_V4, [0.0] * LANES)
+        inv_det = builder.fdiv(one, det)
+        sx, sy, sz = sub(ox, v0x), sub(oy, v0y), sub(oz, v0z)
+        b1 = mul(dot(sx, sy, sz, px, py, pz), inv_det)
+        qx = sub(mul(sy, e1z), mul(sz, e1y))
+        qy = sub(mul(sz, e1x), mul(sx, e1z))
+        qz = sub(mul(sx, e1y), mul(sy, e1x))
+        b2 = mul(dot(dx, dy, dz, qx, qy, qz), inv_det)
+        t = mul(dot(e2x, e2y, e2z, qx, qy, qz), inv_det)
+        best_t = _load4(builder, best_t_data, 0)
+        test = builder.fcmp_ordered
+        hit = builder.and_(test("!=", det, zero), test(">=", b1, zero))
+        for condition in (test("<=", b1, one), test(">=", b2, zero), test("<=", add(b1, b2), one),
+                          test(">", t, zero), test("<", t, best_t)):
+            hit = builder.and_(hit, condition)
+        _store4(builder, builder.select(hit, t, best_t), best_t_data, 0)
+        slots = _splat(builder, args[1], _VI4)
+        _store4(builder, builder.select(hit, slots, _load4(builder, best_j_data, 0, _VI4)), best_j_data, 0, _VI4)
+        _store4(builder, builder.select(hit, b1, _load4(builder, b1_data, 0)), b1_data, 0)
+        _store4(builder, builder.select(hit, b2, _load4(builder, b2_data, 0)), b2_data, 0)
+        return context.get_dummy_value()
+
+    return signature, codegen
+
+
+@jit_noalloc
+def packet_closest_hit(bvh, packet, stack):
+    """Nearest hit of every lane's ray on (0, best_t); lanes with best_t < 0 take no part.
+
+    Front to back like ``bvh.closest_hit``: a node's children are ordered by the least entry
+    distance over the lanes, and a pending entry is skipped once it is farther than every
+    lane's nearest hit.
+    """
+    nodes, children, tris = bvh.nodes, bvh.children, bvh.tri_vertex
+    ray, best_t, best_j, best_b1, best_b2 = packet.ray, packet.best_t, packet.best_j, packet.best_b1, packet.best_b2
+    for lane in range(LANES):
+        for axis in range(3):
+            ray[_RAY_INV_D + 4 * axis + lane] = 1.0 / ray[_RAY_D + 4 * axis + lane]
+        best_j[lane] = -1
+    ref, top = 0, 0
+    while True:
+        if ref >= 0:
+            box, refs = nodes[ref], children[ref]
+            t0, r0 = _nearest_entry(box, 0, ray, best_t), refs[0]
+            t1, r1 = _nearest_entry(box, 1, ray, best_t), refs[1]
+            t2, r2 = _nearest_entry(box, 2, ray, best_t), refs[2]
+            t3, r3 = _nearest_entry(box, 3, ray, best_t), refs[3]
+            t0, r0, t1, r1 = _ordered(t0, r0, t1, r1)
+            t2, r2, t3, r3 = _ordered(t2, r2, t3, r3)
+            t0, r0, t2, r2 = _ordered(t0, r0, t2, r2)
+            t1, r1, t3, r3 = _ordered(t1, r1, t3, r3)
+            t1, r1, t2, r2 = _ordered(t1, r1, t2, r2)
+            if t0 != np.inf:
+                top = _push_if(stack, top, r3, t3)
+                top = _push_if(stack, top, r2, t2)
+                top = _push_if(stack, top, r1, t1)
+                ref = r0
+                continue
+        else:
+            first, count = _leaf_range(ref)
+            for j in range(first, first + count):
+                _hit_triangle(tris[j], j, ray, best_t, best_j, best_b1, best_b2)
+        farthest = max(max(best_t[0], best_t[1]), max(best_t[2], best_t[3]))
+        pending = False
+        while top > 0 and not pending:
+            top -= 1
+            pending = stack[2 * top + 1] < farthest
+        if not pending:
+            break
+        ref = int(stack[2 * top])
