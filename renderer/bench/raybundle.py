@@ -1,8 +1,8 @@
 """Ray-bundle iteration: speed, equal-time error against path tracing and BDPT, patch counts.
 
 1. *Speed*: iterations per second on cornell-box at ``--patches`` (25,000) patches and
-   ``--lines`` lines per axis (the engine's default unless given), compile and set-up
-   excluded (timed apart).
+   ``--lines`` lines per axis (the engine's default unless given), and at 512^2 lines (the
+   issue's reference resolution), compile and set-up excluded (timed apart).
 2. *Equal time*: ray bundles, the path tracer and BDPT (when its technique is registered)
    render each scene for the same ``--seconds``; relMSE against Mitsuba's reference.
 3. *Patch counts* (``--patch-study``): cornell-box and room at three patch counts, on an
@@ -61,7 +61,11 @@ def _techniques() -> list[str]:
     return [t for t in ("raybundle", "path", "bdpt") if t in available_techniques()]
 
 
-def _speed(args) -> float:
+ISSUE_LINES = 512  # the line resolution the iteration rate is also reported at, whatever the default
+
+
+def _speed(args) -> dict:
+    """Iteration rates at the chosen lines and at ``ISSUE_LINES`` (measured once if they agree)."""
     from renderer.kernels.data import prepare_scene
     from renderer.raybundle import RayBundleIteration
     from renderer.scene.builtin import load_builtin
@@ -71,17 +75,23 @@ def _speed(args) -> float:
     RayBundleIteration(kernel_scene, patches=kernel_scene.mesh.triangles.shape[0], lines=2, eye_spp=1,
                        burn_in=0).step()
     compile_seconds = time.perf_counter() - start
-    engine = RayBundleIteration(kernel_scene, patches=args.patches, lines=args.lines, burn_in=0, seed=args.seed)
-    engine.iterate(2)
-    n, start = 0, time.perf_counter()
-    while time.perf_counter() - start < 10.0:
-        engine.iterate(1)
-        n += 1
-    rate = n / (time.perf_counter() - start)
-    print(f"cornell-box: {engine.patches.n_patches} patches, {engine.lines}^2 lines ({engine.lines_cast // engine.steps} "
-          f"inside the disk), {engine.eye_spp} eye samples/pixel: {rate:.2f} iterations/s "
-          f"(set-up {engine.setup_seconds:.2f} s, compile or cache load {compile_seconds:.2f} s)", flush=True)
-    return rate
+
+    def rate(lines):
+        engine = RayBundleIteration(kernel_scene, patches=args.patches, lines=lines, burn_in=0, seed=args.seed)
+        engine.iterate(2)
+        n, start = 0, time.perf_counter()
+        while time.perf_counter() - start < 10.0:
+            engine.iterate(1)
+            n += 1
+        per_second = n / (time.perf_counter() - start)
+        print(f"cornell-box: {engine.patches.n_patches} patches, {engine.lines}^2 lines ({engine.lines_cast // engine.steps} "
+              f"inside the disk), {engine.eye_spp} eye samples/pixel: {per_second:.2f} iterations/s "
+              f"(set-up {engine.setup_seconds:.2f} s, compile or cache load {compile_seconds:.2f} s)", flush=True)
+        return per_second, engine.lines
+
+    per_second, lines = rate(args.lines)
+    at_issue_lines = per_second if lines == ISSUE_LINES else rate(ISSUE_LINES)[0]
+    return {"raybundle_iterations_per_s": per_second, f"raybundle_iterations_per_s_{ISSUE_LINES}": at_issue_lines}
 
 
 def _equal_time(args, names: list[str]) -> dict:
@@ -172,14 +182,14 @@ def run(args) -> dict:
             raise ValueError(f"bench raybundle: unknown scene '{name}'; choose from {', '.join(NAMES)}")
     print(f"# NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'default')}, cpus={os.cpu_count()}, "
           f"techniques: {', '.join(_techniques())}", flush=True)
-    rate = _speed(args)
+    rates = _speed(args)
     table = _equal_time(args, names)
     if args.patch_study:
         _patch_study(args)
     figures = {}
     if ("cornell-box", "path") in table:
         figures["raybundle_vs_path_diffuse"] = table["cornell-box", "raybundle"] / table["cornell-box", "path"]
-    figures["raybundle_iterations_per_s"] = rate
+    figures.update(rates)
     for name in names:
         for other in ("path", "bdpt"):
             if (name, other) in table:
