@@ -5,7 +5,7 @@ triangles (a finely tessellated sphere in the Cornell box, written as binary PLY
 
 * BVH build time (``prepare_scene``'s measure, compile excluded by a warm-up build);
 * closest-hit rays per second on incoherent rays (uniform origins in the scene's bounds,
-  uniform directions);
+  uniform directions), one ray at a time and in packets of four (``renderer.kernels.packet``);
 * path-traced samples per second over a fixed time budget at the scene's own max depth,
   and the relMSE of that image against the Mitsuba reference (shipped scenes only);
 * start-up: a fresh process that loads the scene and renders one sample per pixel, with
@@ -152,7 +152,7 @@ def write_binary_ply(path: Path, positions: np.ndarray, normals: np.ndarray, fac
 
 def measure_ours(name: str, path: Path, seconds: float, n_rays: int) -> dict:
     """BVH build, closest-hit rays/s, samples/s and relMSE (shipped scenes) of our renderer."""
-    from renderer.bench._rays import random_rays, trace_closest
+    from renderer.bench._rays import random_rays, trace_closest, trace_closest_packets
     from renderer.compare import relmse
     from renderer.kernels.data import prepare_scene
     from renderer.render import render
@@ -172,10 +172,19 @@ def measure_ours(name: str, path: Path, seconds: float, n_rays: int) -> dict:
     start = time.perf_counter()
     trace_closest(kernel_scene.bvh, origins, directions, out_tri, out_t)
     rays_per_second = n_rays / (time.perf_counter() - start)
+    packet_tri, packet_t = np.empty_like(out_tri), np.empty_like(out_t)
+    trace_closest_packets(kernel_scene.bvh, origins[:64], directions[:64], packet_tri[:64], packet_t[:64])  # compile
+    start = time.perf_counter()
+    trace_closest_packets(kernel_scene.bvh, origins, directions, packet_tri, packet_t)
+    packet_rays_per_second = n_rays / (time.perf_counter() - start)
+    # the same hits, but for rays that meet two triangles within rounding of the same distance
+    if not np.allclose(packet_t, out_t, rtol=1e-12, atol=0.0):
+        raise RuntimeError(f"bench speed: {name}: packet and single-ray closest hits differ")
 
     result = render(kernel_scene, technique="path", seconds=seconds, progress=False)
     row = {"scene": name, "triangles": len(scene.mesh.triangles), "load": load_seconds, "bvh": bvh_seconds,
-           "rays_per_second": rays_per_second, "hit_fraction": float(np.mean(out_tri >= 0)),
+           "rays_per_second": rays_per_second, "packet_rays_per_second": packet_rays_per_second,
+           "hit_fraction": float(np.mean(out_tri >= 0)),
            "spp": result.spp, "samples_per_second": result.samples_per_second}
     if name in NAMES:
         row["relmse"] = relmse(result.image, reference(name))
@@ -243,11 +252,12 @@ def _row_text(row: dict) -> str:
 
 def _table(rows: list[dict]) -> str:
     columns = [("scene", "scene", "{}"), ("triangles", "tris", "{}"), ("bvh", "BVH s", "{:.3g}"),
-               ("rays_per_second", "Mrays/s", "{:.3g}"), ("samples_per_second", "Msamp/s", "{:.3g}"),
+               ("rays_per_second", "Mrays/s", "{:.3g}"), ("packet_rays_per_second", "packet Mrays/s", "{:.3g}"),
+               ("samples_per_second", "Msamp/s", "{:.3g}"),
                ("mitsuba_samples_per_second", "Mi Msamp/s", "{:.3g}"), ("speed_ratio", "ours/Mi", "{:.3g}"),
                ("relmse", "relMSE", "{:.3g}"), ("mitsuba_relmse", "Mi relMSE", "{:.3g}"),
                ("relmse_ratio", "relMSE ours/Mi", "{:.3g}"), ("warm_start", "warm start s", "{:.2f}")]
-    scale = {"rays_per_second": 1e-6, "samples_per_second": 1e-6, "mitsuba_samples_per_second": 1e-6}
+    scale = {"rays_per_second": 1e-6, "packet_rays_per_second": 1e-6, "samples_per_second": 1e-6, "mitsuba_samples_per_second": 1e-6}
     cells = [[title for _, title, _ in columns]]
     for row in rows:
         cells.append([fmt.format(row[key] * scale.get(key, 1)) if key in row else "-" for key, _, fmt in columns])

@@ -8,8 +8,10 @@ SLP vectoriser off and fully unrolls four-trip loops before the loop vectoriser 
 so four lanes of ordinary scalar code stay scalar (measured: 2x slower than one ray at a
 time). Every vector operation is the scalar one of :mod:`renderer.kernels.bvh` in the same
 order, with no fused multiply-add, so each lane finds the hit that
-:func:`renderer.kernels.bvh.closest_hit` finds (exactly, up to the choice between two
-triangles at the same distance).
+:func:`renderer.kernels.bvh.closest_hit` finds, exactly, but for the choice between two
+triangles at the same distance up to rounding (the traversal orders differ: 5 of 2^20 random
+rays in the room scene, where boxes touch, met another triangle one unit in the last place
+nearer or farther).
 
 On the shipped scenes a lane takes part in 40-80 % of the node visits of its packet and
 in 15-40 % of its triangle tests; the cheaper arithmetic still makes a packet of four
