@@ -345,6 +345,24 @@ def _push_if(stack, top, ref, t):
 
 
 @jit_inline
+def _push_nearest_first(stack, top, t0, r0, t1, r1, t2, r2, t3, r3):
+    """Sort four (entry distance, reference) pairs and push the three farther ones.
+
+    Returns the new stack top and the nearest pair, which the caller visits next (when
+    its distance is finite; misses sort last, and entries at inf are not kept).
+    """
+    t0, r0, t1, r1 = _ordered(t0, r0, t1, r1)  # a sorting network of five comparisons
+    t2, r2, t3, r3 = _ordered(t2, r2, t3, r3)
+    t0, r0, t2, r2 = _ordered(t0, r0, t2, r2)
+    t1, r1, t3, r3 = _ordered(t1, r1, t3, r3)
+    t1, r1, t2, r2 = _ordered(t1, r1, t2, r2)
+    top = _push_if(stack, top, r3, t3)
+    top = _push_if(stack, top, r2, t2)
+    top = _push_if(stack, top, r1, t1)
+    return top, t0, r0
+
+
+@jit_inline
 def _push_entered(stack, top, box, refs, o, inv_d, t_min, t_max):
     """Push every child of a wide node whose box the ray enters; the new stack size."""
     top = _push_if(stack, top, refs[3], _lane_entry(box, 3, o, inv_d, t_min, t_max))
@@ -374,16 +392,8 @@ def closest_hit(bvh, o, d, t_min, t_max, stack):
             t1, r1 = _lane_entry(box, 1, o, inv_d, t_min, best_t), refs[1]
             t2, r2 = _lane_entry(box, 2, o, inv_d, t_min, best_t), refs[2]
             t3, r3 = _lane_entry(box, 3, o, inv_d, t_min, best_t), refs[3]
-            # sorting network: afterwards t0 <= t1 <= t2 <= t3, misses (inf) last
-            t0, r0, t1, r1 = _ordered(t0, r0, t1, r1)
-            t2, r2, t3, r3 = _ordered(t2, r2, t3, r3)
-            t0, r0, t2, r2 = _ordered(t0, r0, t2, r2)
-            t1, r1, t3, r3 = _ordered(t1, r1, t3, r3)
-            t1, r1, t2, r2 = _ordered(t1, r1, t2, r2)
+            top, t0, r0 = _push_nearest_first(stack, top, t0, r0, t1, r1, t2, r2, t3, r3)
             if t0 != np.inf:
-                top = _push_if(stack, top, r3, t3)
-                top = _push_if(stack, top, r2, t2)
-                top = _push_if(stack, top, r1, t1)
                 ref = r0
                 continue
         else:

@@ -35,7 +35,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from .bvh import _leaf_range, _ordered, _push_if
+from .bvh import _leaf_range, _push_nearest_first
 from .jit import jit, jit_inline, jit_noalloc
 
 LANES = 4
@@ -228,15 +228,8 @@ def packet_closest_hit(bvh, packet, stack):
             t1, r1 = _nearest_entry(box, 1, ray, best_t), refs[1]
             t2, r2 = _nearest_entry(box, 2, ray, best_t), refs[2]
             t3, r3 = _nearest_entry(box, 3, ray, best_t), refs[3]
-            t0, r0, t1, r1 = _ordered(t0, r0, t1, r1)
-            t2, r2, t3, r3 = _ordered(t2, r2, t3, r3)
-            t0, r0, t2, r2 = _ordered(t0, r0, t2, r2)
-            t1, r1, t3, r3 = _ordered(t1, r1, t3, r3)
-            t1, r1, t2, r2 = _ordered(t1, r1, t2, r2)
+            top, t0, r0 = _push_nearest_first(stack, top, t0, r0, t1, r1, t2, r2, t3, r3)
             if t0 != np.inf:
-                top = _push_if(stack, top, r3, t3)
-                top = _push_if(stack, top, r2, t2)
-                top = _push_if(stack, top, r1, t1)
                 ref = r0
                 continue
         else:
