@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
+import pytest
 
 from renderer.scene.model import DIFFUSE, Camera, Emitters, Materials, Mesh, Scene
 from tests.renderer.handmade import box_quads
@@ -39,3 +41,26 @@ def scene_of_quads(quad_groups, emitting, size=24):
 def enclosure():
     """Closed box with inward normals, every face emitting: radiance LE / (1 - ALBEDO) everywhere."""
     return scene_of_quads([box_quads(1.0, inward=True)], [True])
+
+
+def small_eye_enclosure():
+    """The enclosure seen by an 8 x 8 camera with a 120-degree field of view (incoming-term tests)."""
+    scene = enclosure()
+    return scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0)))
+
+
+# Expected incoming terms at the eye in the enclosure: per bounce E[w I_1] = (albedo / 2pi) I_1 and
+# E[2pi w^2 I_2] = (2 albedo^2 / 3pi) I_2 over the uniform hemisphere.
+ENCLOSURE_TERMS = np.stack([LE**2 / (1.0 - ALBEDO / (2.0 * math.pi)),
+                            2.0 * math.pi * LE**2 / (1.0 - 2.0 * ALBEDO**2 / (3.0 * math.pi))])
+
+
+@pytest.fixture
+def one_thread():
+    """Tiny workloads run faster on one thread (no fork-join per kernel); results do not change."""
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)

@@ -21,7 +21,7 @@ from renderer.kernels.raybundle import (
 )
 from renderer.raybundle import RayBundleIteration, iteration_direction
 from renderer.scene.model import ROUGH_CONDUCTOR
-from tests.renderer.raybundle_scenes import ALBEDO, LE, box_quads, enclosure, scene_of_quads
+from tests.renderer.raybundle_scenes import ALBEDO, LE, box_quads, enclosure, one_thread, scene_of_quads  # noqa: F401 (fixture)
 
 def test_transfer_line_conserves_power_on_any_list_of_hits():
     rng = np.random.default_rng(3)
@@ -107,15 +107,6 @@ def test_reflection_of_a_uniform_field_scales_with_the_projected_area():
     mean = (next_state[:, 0] * area).sum(axis=0) / area.sum()
     np.testing.assert_allclose(mean, LE + ALBEDO * expected * (2.0 / 3.0) * np.abs(d).sum(), rtol=0.01)
     assert np.all(next_state[:, 1] == 0.0)
-
-
-@pytest.fixture
-def one_thread():
-    """Tiny workloads run faster on one thread (no fork-join per kernel); results do not change."""
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(before)
 
 
 def test_enclosure_converges_to_the_known_answer_without_first_shot(one_thread):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 import pytest
 
@@ -12,7 +11,7 @@ from misseries.testing.contract import TechniqueContract
 from renderer.adapters.raybundle import BDPT, RAY_BUNDLE, RayBundleAdapter, RayBundleDirections, seed_weights
 from renderer.kernels.data import prepare_scene
 from renderer.raybundle import RayBundleIteration
-from tests.renderer.raybundle_scenes import ALBEDO, LE, enclosure
+from tests.renderer.raybundle_scenes import ENCLOSURE_TERMS, enclosure, one_thread, small_eye_enclosure  # noqa: F401 (fixture)
 
 
 class TestRayBundleDirections(TechniqueContract):
@@ -64,68 +63,50 @@ def test_incoming_terms_leave_the_radiance_unchanged():
     assert np.all((adapter.weight_image >= 0.0) & (adapter.weight_image <= 1.0))
 
 
-def test_incoming_terms_in_the_enclosure_match_their_expectation_without_first_shot():
+def test_incoming_terms_in_the_enclosure_match_their_expectation_without_first_shot(one_thread):
     # A uniform diffuse enclosure: per bounce E[w I_1] = (albedo / 2pi) I_1 and
     # E[2pi w^2 I_2] = (2 albedo^2 / 3pi) I_2 over the uniform hemisphere, so the terms that
     # arrive at the eye are I_1 = Le^2 / (1 - albedo / 2pi), I_2 = 2pi Le^2 / (1 - 2 albedo^2 / 3pi).
-    scene = enclosure()
-    scene = scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0)))
-    kernel_scene, _ = prepare_scene(scene)
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=48, incoming_terms=True,
-                                    first_shot=False, seed=3)
-        engine.run_burn_in()
-        batch, n_batches = 100, 120
-        means = []
-        for _ in range(n_batches):
-            total = np.zeros((2, 3))
-            for _ in range(batch):
-                _, _, i1, i2 = engine.step_terms()
-                total += [i1.mean(axis=0), i2.mean(axis=0)]
-            means.append(total / batch)
-    finally:
-        numba.set_num_threads(before)
+    kernel_scene, _ = prepare_scene(small_eye_enclosure())
+    engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=48, incoming_terms=True,
+                                first_shot=False, seed=3)
+    engine.run_burn_in()
+    batch, n_batches = 100, 120
+    means = []
+    for _ in range(n_batches):
+        total = np.zeros((2, 3))
+        for _ in range(batch):
+            _, _, i1, i2 = engine.step_terms()
+            total += [i1.mean(axis=0), i2.mean(axis=0)]
+        means.append(total / batch)
     means = np.array(means)
-    expected = np.stack([LE**2 / (1.0 - ALBEDO / (2.0 * math.pi)),
-                         2.0 * math.pi * LE**2 / (1.0 - 2.0 * ALBEDO**2 / (3.0 * math.pi))])
     stderr = means.std(axis=0, ddof=1) / math.sqrt(n_batches)
     # 1.5% is over 5 standard errors (checked): a correct kernel fails with probability < 1e-6
-    assert np.all(stderr < 0.003 * expected)
-    np.testing.assert_allclose(means.mean(axis=0), expected, rtol=0.015)
+    assert np.all(stderr < 0.003 * ENCLOSURE_TERMS)
+    np.testing.assert_allclose(means.mean(axis=0), ENCLOSURE_TERMS, rtol=0.015)
 
 
-def test_first_shot_incoming_terms_in_the_enclosure_match_the_same_expectation():
+def test_first_shot_incoming_terms_in_the_enclosure_match_the_same_expectation(one_thread):
     # With the first shot, the direct parts of I_1, I_2 come from light samples (eq. 5.6) and
     # the iteration carries the rest; their sum must keep the expectation of the plain terms.
     # The first shot is fixed per run, so the replicates are independent runs.
-    scene = enclosure()
-    scene = scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0)))
-    kernel_scene, _ = prepare_scene(scene)
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        means = []
-        for seed in range(24):
-            engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=32, incoming_terms=True,
-                                        first_shot_eye=64, first_shot_patch=64, seed=seed)
-            engine.run_burn_in()
-            total = np.zeros((2, 3))
-            for _ in range(100):
-                _, _, i1, i2 = engine.step_terms()
-                total += [i1.mean(axis=0), i2.mean(axis=0)]
-            means.append(total / 100)
-    finally:
-        numba.set_num_threads(before)
+    kernel_scene, _ = prepare_scene(small_eye_enclosure())
+    means = []
+    for seed in range(24):
+        engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=32, incoming_terms=True,
+                                    first_shot_eye=64, first_shot_patch=64, seed=seed)
+        engine.run_burn_in()
+        total = np.zeros((2, 3))
+        for _ in range(100):
+            _, _, i1, i2 = engine.step_terms()
+            total += [i1.mean(axis=0), i2.mean(axis=0)]
+        means.append(total / 100)
     means = np.array(means)
-    expected = np.stack([LE**2 / (1.0 - ALBEDO / (2.0 * math.pi)),
-                         2.0 * math.pi * LE**2 / (1.0 - 2.0 * ALBEDO**2 / (3.0 * math.pi))])
     stderr = means.std(axis=0, ddof=1) / math.sqrt(len(means))
     # iid run means: 1.5% is over 5 standard errors when they are below 0.3% (asserted), so a
     # correct first shot fails with probability below 1e-6
-    assert np.all(stderr < 0.003 * expected)
-    np.testing.assert_allclose(means.mean(axis=0), expected, rtol=0.015)
+    assert np.all(stderr < 0.003 * ENCLOSURE_TERMS)
+    np.testing.assert_allclose(means.mean(axis=0), ENCLOSURE_TERMS, rtol=0.015)
 
 
 def test_bad_counts_are_refused():
