@@ -250,7 +250,7 @@ class CombinedRenderer:
     from rare directions, which a short pilot misses: docs/combined.md, Limits),
     ``reuse_pilot`` (True: half of the pilot's BDPT batches enter the final image at the share
     of :meth:`pilot_share_of`, the other half measures), and the ray-bundle options ``patches``,
-    ``lines``, ``eye_spp``, ``burn_in`` and ``first_shot_eye`` (first-shot sample pairs per pixel;
+    ``lines``, ``eye_spp``, ``eye_per_iteration``, ``burn_in`` and ``first_shot_eye`` (first-shot sample pairs per pixel;
     default one per eye sample, 16 against the ray-bundle technique's 64: BDPT renders the
     direct light too, and the allocation sees the first shot's noise in ``var_f``).
     """
@@ -261,7 +261,7 @@ class CombinedRenderer:
                  burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 8, cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,
-                 first_shot_eye: int | None = None):
+                 first_shot_eye: int | None = None, eye_per_iteration: int | None = None):
         if weights not in WEIGHTINGS:
             raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
         if objective not in OBJECTIVES:
@@ -296,7 +296,8 @@ class CombinedRenderer:
             raise ValueError(f"combined: reuse_pilot must be true or false (1 or 0), got {reuse_pilot!r}")
         self.reuse_pilot = bool(reuse_pilot)
         self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in,
-                                   first_shot_eye=eye_spp if first_shot_eye is None else first_shot_eye)
+                                   first_shot_eye=eye_spp if first_shot_eye is None else first_shot_eye,
+                                   eye_per_iteration=eye_per_iteration)
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
         self.pilot: Pilot | None = None
@@ -397,17 +398,13 @@ class CombinedRenderer:
     def _fixed_variance(self, chain: RayBundleIteration) -> np.ndarray:
         """Variance of the part of each ray-bundle pixel that no iteration changes, [H, W].
 
-        Every iteration's image holds the same emission and first-shot direct light of the
-        pixel's ``eye_spp`` fixed eye samples, drawn once (own jitter, own light samples): the
-        spread of their values over their count is that part's variance, which the batch
+        Every iteration's image holds the same emission seen directly and first-shot direct
+        light of the pixel's fixed eye samples, drawn once
+        (:meth:`renderer.raybundle.RayBundleIteration.fixed_variance`), which the batch
         means cannot see. It is pooled over the ``pool_bdpt`` neighbourhood *without* the pixel
         itself, so that no pixel's weight depends on its own eye samples.
         """
-        spp = chain.eye_spp
-        if spp < 2:
-            return np.zeros((self.height, self.width))
-        fixed = (chain.eye.emission + chain.eye.direct).mean(axis=1).reshape(self.height, self.width, spp)
-        own = fixed.var(axis=2, ddof=1) / spp
+        own = chain.fixed_variance(terms=self.weights == "seed")
         return np.maximum(leave_one_out_pool(own, max(1, self.pool_bdpt)), 0.0)  # sums' rounding can dip below 0
 
     def _bundle_bias_squared(self, bundles: np.ndarray, bdpt_batches: np.ndarray, mask: np.ndarray,

@@ -36,6 +36,7 @@ from renderer.kernels.raybundle import (
     bundle_gather_terms,
     bundle_reflect,
     bundle_transfer,
+    emission_image,
     find_eye_samples,
     new_transfer_scratch,
     patch_normals,
@@ -47,7 +48,9 @@ from renderer.patches import Patches, subdivide
 DEFAULT_PATCHES = 25_000
 DEFAULT_LINES_PER_PATCH = 2.0  # lines crossing a patch of mean area in one iteration, on average
 DEFAULT_EYE_SPP = 16
-DEFAULT_EYE_PER_ITERATION = 4  # eye samples per pixel gathered in one iteration (in rotation)
+DEFAULT_EYE_PER_ITERATION = {"ray": 1, "patch": 4}  # eye samples per pixel gathered in one iteration (in rotation)
+DEFAULT_EMISSION_SPP = 64  # camera samples per pixel of the emission seen directly
+GATHERS = ("ray", "patch")
 DEFAULT_BURN_IN = 16
 DEFAULT_FIRST_SHOT_EYE = 64  # first-shot sample pairs per pixel, shared out over its eye samples
 DEFAULT_FIRST_SHOT_PATCH = 16  # fixed first-shot sample pairs per patch
@@ -202,11 +205,23 @@ class RayBundleIteration:
         Fixed primary hits per pixel (stratified, box filter).
     eye_per_iteration
         Primary hits per pixel gathered in one iteration (a divisor of ``eye_spp``; default
-        ``gcd(eye_spp, 4)``): iteration n gathers block ``n mod m`` of the pixel's hits,
-        ``m = eye_spp / eye_per_iteration``, so every fixed hit enters the running average
-        equally often. An iteration's noise is shared by the hits of a pixel (they read
-        the same patches), so gathering all of them each time buys little but costs
-        ``eye_spp`` gathers; the rotation keeps the anti-aliasing of all of them.
+        1 for the ray gather, ``gcd(eye_spp, 4)`` for the patch gather): iteration n gathers
+        block ``n mod m`` of the pixel's hits, ``m = eye_spp / eye_per_iteration``, so every
+        fixed hit enters the running average equally often. An iteration's noise is shared
+        by the hits of a pixel (they see the same patches along the same direction), so
+        gathering all of them each time buys little but costs ``eye_spp`` gathers; the
+        rotation keeps the anti-aliasing of all of them.
+    gather
+        How a primary hit gets this iteration's incoming radiance: ``"ray"`` (default) casts
+        the ray from the hit along the global direction and takes the state of the patch it
+        meets (a final gather: exact at the hit, so the patch discretization enters one
+        bounce later and is smoothed by the integral over the hemisphere); ``"patch"``
+        interpolates the patches' received flux at the hit (Gouraud), which costs no ray
+        but shows the discretization directly (docs/raybundle.md, *Eye samples*).
+    emission_spp
+        Camera samples per pixel of the emission seen directly, estimated apart from the
+        eye samples at set-up (a lamp seen edge-on needs many; each costs one ray); 0 takes
+        it from the eye samples.
     burn_in
         Iterations run before the running average starts, so that the first images,
         which lack the longer paths, do not bias it.
@@ -225,18 +240,25 @@ class RayBundleIteration:
 
     def __init__(self, kernel_scene: KernelScene, patches: int | Patches = DEFAULT_PATCHES,
                  max_edge: float | None = None, lines: int | None = None, eye_spp: int = DEFAULT_EYE_SPP,
-                 eye_per_iteration: int | None = None, burn_in: int = DEFAULT_BURN_IN, incoming_terms: bool = False, first_shot: bool = True,
+                 eye_per_iteration: int | None = None, gather: str = "ray", emission_spp: int = DEFAULT_EMISSION_SPP,
+                 burn_in: int = DEFAULT_BURN_IN, incoming_terms: bool = False, first_shot: bool = True,
                  first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, first_shot_patch: int = DEFAULT_FIRST_SHOT_PATCH,
                  seed: int = 0):
         start = time.perf_counter()
         self.kernel_scene = kernel_scene
         self.eye_spp = _positive_int("eye_spp", eye_spp)
+        if gather not in GATHERS:
+            raise ValueError(f"gather: expected one of {', '.join(GATHERS)}, got {gather!r}")
+        self.gather = gather
         if eye_per_iteration is None:
-            eye_per_iteration = math.gcd(self.eye_spp, DEFAULT_EYE_PER_ITERATION)
+            eye_per_iteration = math.gcd(self.eye_spp, DEFAULT_EYE_PER_ITERATION[gather])
         self.eye_per_iteration = _positive_int("eye_per_iteration", eye_per_iteration)
         if self.eye_spp % self.eye_per_iteration:
             raise ValueError(f"eye_per_iteration: expected a divisor of eye_spp = {self.eye_spp}, "
                              f"got {eye_per_iteration!r}")
+        if isinstance(emission_spp, bool) or int(emission_spp) != emission_spp or emission_spp < 0:
+            raise ValueError(f"emission_spp: expected a non-negative integer, got {emission_spp!r}")
+        self.emission_spp = int(emission_spp)
         if isinstance(burn_in, bool) or int(burn_in) != burn_in or burn_in < 0:
             raise ValueError(f"burn_in: expected a non-negative integer, got {burn_in!r}")
         self.burn_in = int(burn_in)
@@ -269,6 +291,10 @@ class RayBundleIteration:
         self.density = np.zeros((n_vertices, 2, self.n_channels))
         cam = kernel_scene.camera
         self.width, self.height = cam.width, cam.height
+        self.emission = np.zeros((self.width * self.height, 3))  # the emission seen directly, if apart
+        self.emission_variance = np.zeros_like(self.emission)
+        if self.emission_spp > 0:
+            emission_image(kernel_scene, self.emission_spp, np.uint64(self.seed), self.emission, self.emission_variance)
         self._frame = np.zeros((self.width * self.height, 3))
         self.total = np.zeros((self.height, self.width, 3))
         self.batches = BatchMeans(self.total.shape)
@@ -289,11 +315,31 @@ class RayBundleIteration:
         """Variance of each pixel of :attr:`image` from batch means (see :class:`BatchMeans`)."""
         return self.batches.variance_of_mean()
 
+    def fixed_variance(self, terms: bool = False) -> np.ndarray:
+        """Variance [H, W] (mean over RGB) of the part of each pixel that no iteration changes.
+
+        Every image holds the same first-shot direct light of the pixel's fixed eye samples
+        and the same emission seen directly (:attr:`emission`, or the eye samples' own for
+        :meth:`step_terms`, ``terms=True``, and when ``emission_spp`` is 0): drawn once, so
+        the batch means cannot see their error. Their spread over their count gives it.
+        """
+        spp, shape = self.eye_spp, (self.height, self.width)
+        fixed = self.eye.direct
+        if terms or self.emission_spp == 0:
+            fixed = fixed + self.eye.emission
+        own = np.zeros(shape)
+        if spp > 1:
+            own = fixed.mean(axis=1).reshape(*shape, spp).var(axis=2, ddof=1) / spp
+        if not (terms or self.emission_spp == 0):
+            own = own + self.emission_variance.mean(axis=1).reshape(shape)
+        return own
+
     def _transfer(self) -> None:
         """Steps 1-2: transfer the state along this iteration's lines; vertex densities."""
         cast, escaped = bundle_transfer(self.kernel_scene.bvh, self.bundle, self.direction, self.lines,
                                         self.shift_x, self.shift_y, self.state, self.scratch, self.flux)
-        vertex_density(self.bundle, self.flux, self.density)
+        if self.gather == "patch":
+            vertex_density(self.bundle, self.flux, self.density)
         self.lines_cast += int(cast)
         self.escaped_power += float(escaped)
 
@@ -312,9 +358,9 @@ class RayBundleIteration:
         self._transfer()
         blocks = self.eye_spp // self.eye_per_iteration
         first = (self.steps % blocks) * self.eye_per_iteration
-        bundle_gather(self.kernel_scene, self.eye, self.eye_spp, first, self.eye_per_iteration, self.density,
-                      self.direction, self._frame)
-        frame = self._frame.reshape(self.height, self.width, 3).copy()
+        bundle_gather(self.kernel_scene, self.bundle, self.eye, self.eye_spp, first, self.eye_per_iteration, self.state,
+                      self.density, self.direction, self.gather == "ray", self.emission_spp == 0, self._frame)
+        frame = (self._frame + self.emission).reshape(self.height, self.width, 3)
         self._advance()
         return frame
 
@@ -322,14 +368,16 @@ class RayBundleIteration:
         """Run one iteration; per eye sample ``(radiance, w_eye, I_1, I_2)``, each [S, 3].
 
         Needs ``incoming_terms=True``. Sample ``k`` of pixel ``i`` is row ``i * eye_spp + k``;
-        all ``eye_spp`` samples are gathered (the callers weight each sample).
+        all ``eye_spp`` samples are gathered (the callers weight each sample), and each
+        sample's radiance holds the emission that sample sees (not :attr:`emission`).
         """
         if self.n_channels != ALL_CHANNELS:
             raise ValueError("step_terms: build the iteration with incoming_terms=True")
         self._transfer()
         n = len(self.eye.patch)
         out = tuple(np.empty((n, 3)) for _ in range(4))
-        bundle_gather_terms(self.kernel_scene, self.eye, self.density, self.direction, *out)
+        bundle_gather_terms(self.kernel_scene, self.bundle, self.eye, self.state, self.density, self.direction,
+                            self.gather == "ray", *out)
         self._advance()
         return out
 

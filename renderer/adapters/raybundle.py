@@ -116,10 +116,12 @@ class RayBundleAdapter:
         iterations of the whole render (what the allocation decided, or planned).
     **options
         Passed to :class:`renderer.raybundle.RayBundleIteration` (patches, lines, eye_spp,
-        burn_in, seed); incoming terms are always carried.
+        burn_in, seed); incoming terms are always carried, and the emission seen directly is
+        the eye samples' own (``emission_spp=0`` unless given), as ``step_terms`` has it.
     """
 
     def __init__(self, kernel_scene: KernelScene, counts=(1.0, 1.0), batch: int = 16, **options):
+        options.setdefault("emission_spp", 0)
         self.engine = RayBundleIteration(kernel_scene, incoming_terms=True, **options)
         self.counts = counts
         shape = (self.engine.height, self.engine.width, 3)

@@ -44,7 +44,7 @@ from .camera import generate_ray
 from .data import KernelScene
 from .firstshot import first_shot_reflected
 from .frame import frame_from_normal, to_local
-from .geometry import surface_point
+from .geometry import offset_origin, surface_point
 from .jit import jit, jit_noalloc, parallel_jit
 from .lattice import locate
 from .lights import emitted
@@ -407,34 +407,62 @@ def _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, p):
 
 
 @jit_noalloc
-def gather_sample(scene, eye, s, density, d_in):
+def seen_patch(scene, bundle, x, n_g, w, stack):
+    """``(patch, side)`` that the ray from surface point ``x`` along ``w`` meets first, and the
+    side of it that faces ``x``; ``(-1, 0)`` when the ray leaves the scene."""
+    tri, _, b1, b2 = closest_hit(scene.bvh, offset_origin(x, n_g, w), w, 0.0, np.inf, stack)
+    if tri < 0:
+        return -1, 0
+    local = locate(bundle.tri_n[tri], b1, b2)[0]
+    return bundle.tri_patch_offset[tri] + local, side_towards(vec.row(bundle.tri_normal, tri), vec.neg(w))
+
+
+@jit_noalloc
+def gather_sample(scene, bundle, eye, s, state, density, d_in, ray_gather, with_emission, stack):
     """One eye sample of the iteration: ``(radiance, w_eye, I_1, I_2)``.
 
-    ``radiance = Le + 2pi f cos_s L_in`` with ``L_in`` Gouraud-interpolated; ``w_eye =
-    f cos_s`` is the photon-reflection density w(omega_eye, omega_1) of THEORY.md section 5
-    and ``I_1, I_2`` the interpolated incoming terms at the hit (zero without them).
+    ``radiance = Le + direct + 2pi f cos_s L_in`` (``Le`` only ``with_emission``: the engine
+    may estimate the emission seen directly with its own camera samples). The incoming
+    radiance ``L_in`` from this iteration's direction is, with ``ray_gather``, the state of
+    the patch that the ray from the hit along ``+-d_in`` meets (the *final gather*: exact at
+    the hit, so the patches' discretization enters one bounce later), else the Gouraud
+    interpolation of ``density`` (``flux / area`` of the patches around the hit) over
+    ``cos_g``. ``w_eye = f cos_s`` is the photon-reflection density w(omega_eye, omega_1) of
+    THEORY.md section 5 and ``I_1, I_2`` the incoming terms at the hit (zero without them).
     """
     zero = (0.0, 0.0, 0.0)
+    emission = vec.row(eye.emission, s) if with_emission else zero
     p = eye.patch[s]
     if p < 0:
-        return vec.row(eye.emission, s), zero, zero, zero
-    source = vec.add(vec.row(eye.emission, s), vec.row(eye.direct, s))
+        return emission, zero, zero, zero
+    source = vec.add(emission, vec.row(eye.direct, s))
     side = eye.side[s]
     tri = eye.triangle[s]
     n_g = vec.row(eye.normal_g, s)
     from_light = _facing(n_g, side, d_in)
     f, cos_s, cos_g = _reflection(scene.materials, scene.mesh.material[tri], n_g,
                                   vec.row(eye.normal_s, s), vec.row(eye.to_eye, s), from_light)
+    direct_rw, direct_rb = vec.row(eye.direct_rw, s), vec.row(eye.direct_rb, s)
     if cos_g <= 0.0:
-        return source, zero, vec.row(eye.direct_rw, s), vec.row(eye.direct_rb, s)
-    g = cos_s / cos_g
-    incoming = _interpolate(eye, s, density, side, 0)
-    radiance = vec.add(source, vec.scale(vec.mul(f, incoming), TWO_PI * g))
-    if density.shape[2] < ALL_CHANNELS:
+        return source, zero, direct_rw, direct_rb
+    terms = state.shape[2] == ALL_CHANNELS
+    incoming, i1, i2 = zero, zero, zero
+    if ray_gather:
+        q, q_side = seen_patch(scene, bundle, vec.row(eye.position, s), n_g, from_light, stack)
+        if q >= 0:
+            incoming = (state[q, q_side, 0], state[q, q_side, 1], state[q, q_side, 2])
+            if terms:
+                i1 = (state[q, q_side, 3], state[q, q_side, 4], state[q, q_side, 5])
+                i2 = (state[q, q_side, 6], state[q, q_side, 7], state[q, q_side, 8])
+    else:
+        incoming = vec.scale(_interpolate(eye, s, density, side, 0), 1.0 / cos_g)
+        if terms:
+            i1 = vec.scale(_interpolate(eye, s, density, side, 3), 1.0 / cos_g)
+            i2 = vec.scale(_interpolate(eye, s, density, side, 6), 1.0 / cos_g)
+    radiance = vec.add(source, vec.scale(vec.mul(f, incoming), TWO_PI * cos_s))
+    if not terms:
         return radiance, vec.scale(f, cos_s), zero, zero
-    i1 = vec.add(vec.row(eye.direct_rw, s), vec.scale(_interpolate(eye, s, density, side, 3), 1.0 / cos_g))
-    i2 = vec.add(vec.row(eye.direct_rb, s), vec.scale(_interpolate(eye, s, density, side, 6), 1.0 / cos_g))
-    return radiance, vec.scale(f, cos_s), i1, i2
+    return radiance, vec.scale(f, cos_s), vec.add(direct_rw, i1), vec.add(direct_rb, i2)
 
 
 @jit_noalloc
@@ -450,50 +478,53 @@ def _interpolate(eye, s, density, side, first):
 
 
 @jit
-def bundle_gather(scene, eye, eye_spp, first, count, density, d_in, image):
+def bundle_gather(scene, bundle, eye, eye_spp, first, count, state, density, d_in, ray_gather, with_emission, image):
     """The eye image of one iteration: ``image[pixel]`` = mean of the pixel's samples ``first .. first + count - 1``.
 
-    ``first = 0, count = eye_spp`` gathers all of them; the engine rotates over blocks.
+    ``first = 0, count = eye_spp`` gathers all of them; the engine rotates over blocks. See
+    :func:`gather_sample` for ``ray_gather`` and ``with_emission``.
     """
     _gather_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
-        scene.max_depth, scene.rr_depth, eye, eye_spp, first, count, density, d_in, image)
+        scene.max_depth, scene.rr_depth, bundle, eye, eye_spp, first, count, state, density, d_in, ray_gather,
+        with_emission, image)
 
 
 @parallel_jit
-def _gather_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, eye, eye_spp, first, count,
-                     density, d_in, image):
+def _gather_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, eye, eye_spp, first,
+                     count, state, density, d_in, ray_gather, with_emission, image):
     n = image.shape[0]
     for block in prange(_n_blocks(n)):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
+        stack = new_stack()
         for pixel in range(block * BLOCK, min(n, (block + 1) * BLOCK)):
-            _gather_pixel(scene, eye, eye_spp, first, count, density, d_in, image, pixel)
-
-
-@jit_noalloc
-def _gather_pixel(scene, eye, eye_spp, first, count, density, d_in, image, pixel):
-    total = (0.0, 0.0, 0.0)
-    start = pixel * eye_spp + first
-    for s in range(start, start + count):
-        total = vec.add(total, gather_sample(scene, eye, s, density, d_in)[0])
-    for c in range(3):
-        image[pixel, c] = total[c] / count
+            total = (0.0, 0.0, 0.0)
+            start = pixel * eye_spp + first
+            for s in range(start, start + count):
+                sample = gather_sample(scene, bundle, eye, s, state, density, d_in, ray_gather, with_emission, stack)
+                total = vec.add(total, sample[0])
+            for c in range(3):
+                image[pixel, c] = total[c] / count
 
 
 @jit
-def bundle_gather_terms(scene, eye, density, d_in, radiance, w_eye, incoming_rw, incoming_rb):
-    """Per eye sample: radiance, ``w_eye`` and the incoming terms (see :func:`gather_sample`)."""
+def bundle_gather_terms(scene, bundle, eye, state, density, d_in, ray_gather, radiance, w_eye, incoming_rw,
+                        incoming_rb):
+    """Per eye sample, emission included: radiance, ``w_eye`` and the incoming terms (see :func:`gather_sample`)."""
     _gather_terms_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
-        scene.max_depth, scene.rr_depth, eye, density, d_in, radiance, w_eye, incoming_rw, incoming_rb)
+        scene.max_depth, scene.rr_depth, bundle, eye, state, density, d_in, ray_gather, radiance, w_eye, incoming_rw,
+        incoming_rb)
 
 
 @parallel_jit
-def _gather_terms_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, eye, density, d_in,
-                           radiance, w_eye, incoming_rw, incoming_rb):
+def _gather_terms_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, eye, state,
+                           density, d_in, ray_gather, radiance, w_eye, incoming_rw, incoming_rb):
     n = radiance.shape[0]
     for block in prange(_n_blocks(n)):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
+        stack = new_stack()
         for s in range(block * BLOCK, min(n, (block + 1) * BLOCK)):
-            _store_terms(gather_sample(scene, eye, s, density, d_in), s, radiance, w_eye, incoming_rw, incoming_rb)
+            _store_terms(gather_sample(scene, bundle, eye, s, state, density, d_in, ray_gather, True, stack), s,
+                         radiance, w_eye, incoming_rw, incoming_rb)
 
 
 @jit_noalloc
@@ -582,3 +613,50 @@ def _eye_sample(scene, bundle, pixel, k, eye_spp, s, seed, stack, patch, triangl
         to_eye[s, c] = w[c]
         emission[s, c] = le[c]
         position[s, c] = x[c]
+
+
+_EMISSION_SAMPLE = 1  # sample index of the emission image's per-pixel shift (the eye samples use 0)
+
+
+@jit
+def emission_image(scene, spp, seed, mean, variance):
+    """The emission seen directly, from ``spp`` camera samples per pixel: per pixel (row-major) the
+    mean and the variance of the mean, each [N, 3].
+
+    The samples are the first ``spp`` points of the eye samples' (0, 2)-sequence under a shift
+    of their own, so the image is independent of the eye samples. The variance is that of
+    independent samples: stratification with one sample per stratum can only lower it.
+    """
+    _emission_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
+                       scene.max_depth, scene.rr_depth, spp, seed, mean, variance)
+
+
+@parallel_jit
+def _emission_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, spp, seed, mean,
+                       variance):
+    n = camera.width * camera.height
+    for block in prange(_n_blocks(n)):
+        stack = new_stack()
+        for pixel in range(block * BLOCK, min(n, (block + 1) * BLOCK)):
+            key = sample_key(seed, pixel, _EMISSION_SAMPLE)
+            total = (0.0, 0.0, 0.0)
+            total_sq = (0.0, 0.0, 0.0)
+            for k in range(spp):
+                u = uniform(key, 0) + radical_inverse_2(k)
+                v = uniform(key, 1) + sobol_2(k)
+                o, d = generate_ray(camera, pixel // camera.width, pixel % camera.width, u - math.floor(u),
+                                    v - math.floor(v))
+                tri, _, b1, b2 = closest_hit(bvh, o, d, 0.0, np.inf, stack)
+                if tri < 0 or mesh.emitter[tri] < 0:
+                    continue
+                _, n_g, n_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
+                w = vec.neg(d)
+                if side_towards(n_g, w) != 0:
+                    continue
+                le = emitted(emitters.radiance, mesh.emitter[tri], n_s, w)
+                total = vec.add(total, le)
+                total_sq = vec.add(total_sq, vec.mul(le, le))
+            for c in range(3):
+                m = total[c] / spp
+                mean[pixel, c] = m
+                variance[pixel, c] = max(total_sq[c] / spp - m * m, 0.0) / max(spp - 1, 1)

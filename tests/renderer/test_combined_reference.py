@@ -8,9 +8,10 @@ built from the same renders must not:
 
 * **specular class dropped**: ``D`` left out (a combination that forgets the paths only BDPT
   makes);
-* **weights that do not sum to one**: the ray bundles' weight ``1.2 (1 - w)``, so the weights
-  of the smooth class sum to ``1 + 0.2 (1 - w)``: a 20% excess on the ray bundles' share (a 5%
-  excess is below what 8 renders resolve with the t threshold below).
+* **weights that do not sum to one**: the ray bundles' weight ``1.3 (1 - w)``, so the weights
+  of the smooth class sum to ``1 + 0.3 (1 - w)``: a 30% excess on the ray bundles' share. (A
+  20% excess gave max |block z| 27.95 against the threshold 27.64 once the ray gather had
+  lowered the ray bundles' floor, too close to call; 5% is below what 8 renders resolve.)
   (Weighting the specular class like the smooth one, ``w D``, is caught only by the pixel
   test, with 98.8% of the pixels passing against the 99% asked: too close to call a check.)
 
@@ -30,8 +31,9 @@ block-channels: a correct image fails with probability below 1e-6.
 
 The ray bundles converge to their patch-discretized answer, not the exact one, so the
 combined image carries their share times that floor as a bias (docs/combined.md, Limits):
-measured at CI scale (8 rounds), max |block z| 12.2 for the right image (11.6 at 32 rounds),
-against 118 (dropped) and 36 (excess) for the wrong ones. CI scale runs about 20 s.
+measured at CI scale (8 rounds, all 4 eye samples gathered per iteration), max |block z| 7.0
+for the right image (9.8 at 32 rounds), against 110 (dropped) and 37 (excess) for the wrong
+ones (263 and 54 at 32 rounds). CI scale runs about 20 s.
 """
 
 import math
@@ -51,7 +53,7 @@ from tests.conftest import long_scale
 NAME = "cornell-glossy"
 BINNING = 4
 RENDERS = 8
-OPTIONS = dict(patches=600, lines=64, eye_spp=4, burn_in=8, pilot_spp=4, pilot_iterations=16,
+OPTIONS = dict(patches=600, lines=64, eye_spp=4, eye_per_iteration=4, burn_in=8, pilot_spp=4, pilot_iterations=16,
                cost_bdpt=2e-5, cost_iteration=4e-3)
 
 
@@ -70,7 +72,7 @@ def one_render(kernel_scene, seed: int, rounds: int) -> dict:
     outside = (1.0 - engine.pilot_share_of())[..., None]
     specular = outside * engine.bdpt.image(SPECULAR)
     return dict(right=images["combined"], dropped=images["combined"] - specular,
-                excess=images["combined"] + 0.2 * images["raybundle_weighted"],
+                excess=images["combined"] + 0.3 * images["raybundle_weighted"],
                 raybundle_share=float(images["weight_raybundle"].mean()))
 
 

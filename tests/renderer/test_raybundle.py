@@ -8,7 +8,9 @@ import math
 import numba
 import numpy as np
 import pytest
+from scipy import stats
 
+from renderer.bench.raybundle import downsampled
 from renderer.kernels.data import prepare_scene
 from renderer.kernels.raybundle import (
     bundle_gather,
@@ -20,6 +22,7 @@ from renderer.kernels.raybundle import (
     transfer_line,
 )
 from renderer.raybundle import RayBundleIteration, iteration_direction
+from renderer.scene.builtin import load_builtin, reference
 from renderer.scene.model import ROUGH_CONDUCTOR
 from tests.renderer.raybundle_scenes import ALBEDO, LE, box_quads, enclosure, one_thread, scene_of_quads  # noqa: F401 (fixture)
 
@@ -137,22 +140,23 @@ def _small_enclosure():
     return prepare_scene(scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0))))[0]
 
 
-def test_enclosure_with_first_shot_converges_to_the_known_answer(one_thread):
+@pytest.mark.parametrize("gather", ["ray", "patch"])
+def test_enclosure_with_first_shot_converges_to_the_known_answer(one_thread, gather):
     # The first shot is fixed for a whole run, so batches of one run share its error: the
     # replicates are independent runs (own seed, own first shot), whose means are iid.
     kernel_scene = _small_enclosure()
     means = []
     for seed in range(20):
         engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=32, first_shot_eye=64,
-                                    first_shot_patch=64, seed=seed)
+                                    first_shot_patch=64, gather=gather, seed=seed)
         engine.iterate(300)
         means.append(engine.image.mean(axis=(0, 1)))
     means = np.array(means)
     expected = LE / (1.0 - ALBEDO)
     stderr = means.std(axis=0, ddof=1) / math.sqrt(len(means))
     # The standard error must be below 0.1% for the 0.5% tolerance to be over 5 standard
-    # errors: a correct first shot then fails with probability below 1e-6 (measured: 0.03% to
-    # 0.08%). The burn-in leaves a bias of ALBEDO^32 / (1 - ALBEDO) < 1e-12.
+    # errors: a correct first shot then fails with probability below 1e-6 per gather (measured:
+    # 0.03% to 0.08%). The burn-in leaves a bias of ALBEDO^32 / (1 - ALBEDO) < 1e-12.
     assert np.all(stderr < 0.001 * expected)
     np.testing.assert_allclose(means.mean(axis=0), expected, rtol=0.005)
 
@@ -229,24 +233,59 @@ def test_first_shot_of_diffuse_patches_is_cached_and_equals_the_sum_over_its_sam
         np.testing.assert_allclose(cached, summed, rtol=1e-12, atol=1e-300)
 
 
-def test_rotating_eye_blocks_cover_every_eye_sample_once_per_rotation():
+@pytest.mark.parametrize("gather, default_per_iteration", [("ray", 1), ("patch", 4)])
+def test_rotating_eye_blocks_cover_every_eye_sample_once_per_rotation(gather, default_per_iteration):
     # iteration n gathers block n mod m of each pixel's samples; over m iterations with the
-    # same densities the mean is the gather of all eye_spp samples, and the engine's default
-    # takes 4 of 16 per iteration
+    # same state and densities the mean is the gather of all eye_spp samples; the engine's
+    # default takes 1 of 16 per iteration with the ray gather, 4 with the patch gather
     kernel_scene, _ = prepare_scene(enclosure())
-    engine = RayBundleIteration(kernel_scene, patches=300, lines=16, eye_spp=16, burn_in=2, seed=3)
-    assert engine.eye_per_iteration == 4
+    engine = RayBundleIteration(kernel_scene, patches=300, lines=16, eye_spp=16, burn_in=2, gather=gather, seed=3)
+    assert engine.eye_per_iteration == default_per_iteration
     engine.iterate(1)
-    density = np.random.default_rng(8).random(engine.density.shape)
+    rng = np.random.default_rng(8)
+    state, density = rng.random(engine.state.shape), rng.random(engine.density.shape)
     n_pixels = engine.width * engine.height
-    every = np.empty((n_pixels, 3))
-    bundle_gather(kernel_scene, engine.eye, 16, 0, 16, density, engine.direction, every)
-    blocks = []
-    for first in range(0, 16, 4):
-        blocks.append(np.empty((n_pixels, 3)))
-        bundle_gather(kernel_scene, engine.eye, 16, first, 4, density, engine.direction, blocks[-1])
-    np.testing.assert_allclose(np.mean(blocks, axis=0), every, rtol=1e-12)
+
+    def gathered(first, count):
+        image = np.empty((n_pixels, 3))
+        bundle_gather(kernel_scene, engine.bundle, engine.eye, 16, first, count, state, density, engine.direction,
+                      gather == "ray", True, image)
+        return image
+
+    blocks = [gathered(first, 4) for first in range(0, 16, 4)]
+    np.testing.assert_allclose(np.mean(blocks, axis=0), gathered(0, 16), rtol=1e-12)
     assert not np.allclose(blocks[0], blocks[1])  # the blocks see other points of the pixels
+
+
+def test_emission_image_agrees_with_the_eye_samples_emission_row_by_row():
+    # The emission seen directly, from its own camera samples, and the emission the eye
+    # samples see (another shift of the same sequence, so independent) estimate the same pixel
+    # integrals. Per image row and channel of cornell-box (32 x 32 pixels, the lamp seen
+    # edge-on), z = difference / sqrt(sum of both variances); each variance treats its
+    # stratified samples as independent, which can only overstate it. The Sidak threshold at
+    # family level 1e-6 over the 96 row-channels makes a correct image fail with probability
+    # below 1e-6 (normal approximation); an image flipped upside down, or the lamp's back
+    # counted, fails on the lamp's rows.
+    scene, _ = downsampled(load_builtin("cornell-box"), reference("cornell-box"), 8)
+    kernel_scene, _ = prepare_scene(scene)
+    spp = 64
+    engine = RayBundleIteration(kernel_scene, patches=len(kernel_scene.mesh.triangles), lines=8, eye_spp=spp,
+                                emission_spp=spp, burn_in=0, first_shot=False, seed=4)
+    h, w = engine.height, engine.width
+    own = engine.eye.emission.reshape(h, w, spp, 3)
+    eye_rows = own.mean(axis=2).sum(axis=1)
+    eye_var = (own.var(axis=2, ddof=1) / spp).sum(axis=1)
+    rows = engine.emission.reshape(h, w, 3).sum(axis=1)
+    rows_var = engine.emission_variance.reshape(h, w, 3).sum(axis=1)
+    assert rows.max() > 0.0 and np.count_nonzero(rows_var) > 0  # the lamp is seen, partly covering pixels
+    threshold = stats.norm.isf(-math.expm1(math.log1p(-1e-6) / rows.size) / 2.0)
+    both = eye_var + rows_var
+    seen = both > 0.0
+    assert np.array_equal(rows[~seen], eye_rows[~seen])  # rows without a partly covered pixel agree exactly
+    z = np.abs(rows - eye_rows)[seen] / np.sqrt(both[seen])
+    assert z.max() < threshold, (z.max(), threshold)
+    flipped = np.abs(rows[::-1] - eye_rows)[seen] / np.sqrt(both[seen])
+    assert flipped.max() > threshold  # the check can fail
 
 
 def test_eye_sample_positions_are_stratified_in_both_axes_also_per_block():
@@ -295,6 +334,7 @@ def test_runs_are_reproducible_and_seeds_differ():
 
 def test_bad_options_name_the_parameter():
     kernel_scene, _ = prepare_scene(enclosure())
-    for name, value in (("lines", 0), ("eye_spp", 1.5), ("burn_in", -1), ("patches", 3), ("eye_per_iteration", 3)):
+    for name, value in (("lines", 0), ("eye_spp", 1.5), ("burn_in", -1), ("patches", 3), ("eye_per_iteration", 3),
+                        ("gather", "final"), ("emission_spp", -1)):
         with pytest.raises(ValueError, match=name):
             RayBundleIteration(kernel_scene, **{name: value})

@@ -55,7 +55,9 @@ def test_seed_weights_without_light_fall_back_to_the_count_shares():
 
 def test_incoming_terms_leave_the_radiance_unchanged():
     kernel_scene, _ = prepare_scene(enclosure())
-    plain = RayBundleIteration(kernel_scene, patches=300, lines=32, eye_spp=2, burn_in=2, seed=5)
+    # the adapter gathers every eye sample with its own emission: so does this plain engine
+    plain = RayBundleIteration(kernel_scene, patches=300, lines=32, eye_spp=2, eye_per_iteration=2, emission_spp=0,
+                               burn_in=2, seed=5)
     adapter = RayBundleAdapter(kernel_scene, patches=300, lines=32, eye_spp=2, burn_in=2, seed=5)
     plain.iterate(6)
     adapter.iterate(6)
