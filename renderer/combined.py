@@ -52,12 +52,13 @@ from renderer.compare import RELMSE_EPSILON
 from renderer.kernels.combined import KINDS, SEED, SMOOTH, SPECULAR, combined_pass
 from renderer.kernels.data import KernelScene
 from renderer.kernels.rng import mix64
-from renderer.raybundle import DEFAULT_EYE_SPP, BatchMeans, RayBundleIteration
+from renderer.raybundle import BatchMeans, RayBundleIteration
 from renderer.scene.model import BLEND, CONDUCTOR
 
 WEIGHTINGS = ("prefix", "seed")
 OBJECTIVES = ("relative", "absolute")
 SPLAT_BLOCKS = 8
+EYE_SPP = 16  # fixed eye samples per pixel of the ray-bundle chain, one first-shot pair each
 _PILOT_STREAM, _MAIN_STREAM, _BUNDLE_STREAM = 0x51, 0xA7, 0x3D
 _PILOT_BURN_IN = 2  # iterations before the pilot's batch means: the first ones lack the longer paths
 ROUND_STEP = 0.25  # a timed render advances by quarter rounds, so that its last step overshoots little
@@ -257,7 +258,7 @@ class CombinedRenderer:
 
     def __init__(self, kernel_scene: KernelScene, seed: int = 0, weights: str = "prefix",
                  objective: str = "relative", pilot_spp: int = 8, pilot_iterations: int = 64, min_spp: int | None = None,
-                 bdpt_heuristic: str = "power", patches: int = 25_000, lines: int = 256, eye_spp: int = DEFAULT_EYE_SPP,
+                 bdpt_heuristic: str = "power", patches: int = 25_000, lines: int = 256, eye_spp: int = EYE_SPP,
                  burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 8, cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,

@@ -47,12 +47,12 @@ from renderer.patches import Patches, subdivide
 
 DEFAULT_PATCHES = 25_000
 DEFAULT_LINES_PER_PATCH = 2.0  # lines crossing a patch of mean area in one iteration, on average
-DEFAULT_EYE_SPP = 16
+DEFAULT_EYE_SPP = 8  # with the emission seen directly apart, 8 anti-alias the rest as well as 16 (docs)
 DEFAULT_EYE_PER_ITERATION = {"ray": 1, "patch": 4}  # eye samples per pixel gathered in one iteration (in rotation)
 DEFAULT_EMISSION_SPP = 64  # camera samples per pixel of the emission seen directly
 GATHERS = ("ray", "patch")
 DEFAULT_BURN_IN = 16
-DEFAULT_FIRST_SHOT_EYE = 64  # first-shot sample pairs per pixel, shared out over its eye samples
+DEFAULT_FIRST_SHOT_EYE = 128  # first-shot sample pairs per pixel, shared out over its eye samples
 DEFAULT_FIRST_SHOT_PATCH = 16  # fixed first-shot sample pairs per patch
 _DIRECTION_STREAM = 2**40  # the "pixel" index of the per-iteration random numbers
 

@@ -47,6 +47,7 @@ from .frame import frame_from_normal, to_local
 from .geometry import offset_origin, surface_point
 from .jit import jit, jit_noalloc, parallel_jit
 from .lattice import locate
+from .packet import LANES, clear_lane, new_packet, packet_closest_hit, packet_direction, set_ray
 from .lights import emitted
 from .rng import sample_key, uniform
 
@@ -407,28 +408,56 @@ def _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, p):
 
 
 @jit_noalloc
-def seen_patch(scene, bundle, x, n_g, w, stack):
-    """``(patch, side)`` that the ray from surface point ``x`` along ``w`` meets first, and the
-    side of it that faces ``x``; ``(-1, 0)`` when the ray leaves the scene."""
-    tri, _, b1, b2 = closest_hit(scene.bvh, offset_origin(x, n_g, w), w, 0.0, np.inf, stack)
-    if tri < 0:
-        return -1, 0
-    local = locate(bundle.tri_n[tri], b1, b2)[0]
-    return bundle.tri_patch_offset[tri] + local, side_towards(vec.row(bundle.tri_normal, tri), vec.neg(w))
+def gather_ray(eye, s, d_in):
+    """The final-gather ray of eye sample ``s``: ``(origin, direction)`` from its hit along
+    whichever of ``+-d_in`` lies in the hemisphere of the side the eye sees."""
+    n_g = vec.row(eye.normal_g, s)
+    w = _facing(n_g, eye.side[s], d_in)
+    return offset_origin(vec.row(eye.position, s), n_g, w), w
 
 
 @jit_noalloc
-def gather_sample(scene, bundle, eye, s, state, density, d_in, ray_gather, with_emission, stack):
+def trace_gather_rays(bvh, bundle, eye, rows, d_in, packet, stack, seen, seen_side):
+    """The patch (``seen``, -1 for none) and its side facing back (``seen_side``) that the
+    final-gather ray of each eye sample ``rows[lane]`` meets first; one packet for all lanes.
+
+    The rays of neighbouring samples share their direction and nearly their origins, so
+    they traverse nearly the same nodes. Lanes with ``rows[lane] < 0`` or a hit that
+    reflects nothing (``eye.patch < 0``) cast no ray.
+    """
+    for lane in range(LANES):
+        seen[lane] = -1
+        seen_side[lane] = 0
+        s = rows[lane]
+        if s < 0 or eye.patch[s] < 0:
+            clear_lane(packet, lane)
+            continue
+        origin, w = gather_ray(eye, s, d_in)
+        set_ray(packet, lane, origin, w, np.inf)
+    packet_closest_hit(bvh, packet, stack)
+    for lane in range(LANES):
+        slot = packet.best_j[lane]
+        if packet.best_t[lane] < 0.0 or slot < 0:
+            continue
+        tri = bvh.tri_index[slot]
+        local = locate(bundle.tri_n[tri], packet.best_b1[lane], packet.best_b2[lane])[0]
+        seen[lane] = bundle.tri_patch_offset[tri] + local
+        seen_side[lane] = side_towards(vec.row(bundle.tri_normal, tri), vec.neg(packet_direction(packet, lane)))
+
+
+@jit_noalloc
+def gather_sample(scene, eye, s, state, density, d_in, ray_gather, seen, seen_side, with_emission):
     """One eye sample of the iteration: ``(radiance, w_eye, I_1, I_2)``.
 
     ``radiance = Le + direct + 2pi f cos_s L_in`` (``Le`` only ``with_emission``: the engine
     may estimate the emission seen directly with its own camera samples). The incoming
     radiance ``L_in`` from this iteration's direction is, with ``ray_gather``, the state of
-    the patch that the ray from the hit along ``+-d_in`` meets (the *final gather*: exact at
-    the hit, so the patches' discretization enters one bounce later), else the Gouraud
-    interpolation of ``density`` (``flux / area`` of the patches around the hit) over
-    ``cos_g``. ``w_eye = f cos_s`` is the photon-reflection density w(omega_eye, omega_1) of
-    THEORY.md section 5 and ``I_1, I_2`` the incoming terms at the hit (zero without them).
+    side ``seen_side`` of patch ``seen``, the one the final-gather ray from the hit meets
+    (:func:`trace_gather_rays`; exact at the hit, so the patches' discretization enters one
+    bounce later), else the Gouraud interpolation of ``density`` (``flux / area`` of the
+    patches around the hit) over ``cos_g``. ``w_eye = f cos_s`` is the photon-reflection
+    density w(omega_eye, omega_1) of THEORY.md section 5 and ``I_1, I_2`` the incoming terms
+    at the hit (zero without them).
     """
     zero = (0.0, 0.0, 0.0)
     emission = vec.row(eye.emission, s) if with_emission else zero
@@ -442,18 +471,19 @@ def gather_sample(scene, bundle, eye, s, state, density, d_in, ray_gather, with_
     from_light = _facing(n_g, side, d_in)
     f, cos_s, cos_g = _reflection(scene.materials, scene.mesh.material[tri], n_g,
                                   vec.row(eye.normal_s, s), vec.row(eye.to_eye, s), from_light)
-    direct_rw, direct_rb = vec.row(eye.direct_rw, s), vec.row(eye.direct_rb, s)
+    terms = state.shape[2] == ALL_CHANNELS
+    direct_rw, direct_rb = zero, zero
+    if terms:  # only then read: the gather streams through the eye samples' rows
+        direct_rw, direct_rb = vec.row(eye.direct_rw, s), vec.row(eye.direct_rb, s)
     if cos_g <= 0.0:
         return source, zero, direct_rw, direct_rb
-    terms = state.shape[2] == ALL_CHANNELS
     incoming, i1, i2 = zero, zero, zero
     if ray_gather:
-        q, q_side = seen_patch(scene, bundle, vec.row(eye.position, s), n_g, from_light, stack)
-        if q >= 0:
-            incoming = (state[q, q_side, 0], state[q, q_side, 1], state[q, q_side, 2])
+        if seen >= 0:
+            incoming = (state[seen, seen_side, 0], state[seen, seen_side, 1], state[seen, seen_side, 2])
             if terms:
-                i1 = (state[q, q_side, 3], state[q, q_side, 4], state[q, q_side, 5])
-                i2 = (state[q, q_side, 6], state[q, q_side, 7], state[q, q_side, 8])
+                i1 = (state[seen, seen_side, 3], state[seen, seen_side, 4], state[seen, seen_side, 5])
+                i2 = (state[seen, seen_side, 6], state[seen, seen_side, 7], state[seen, seen_side, 8])
     else:
         incoming = vec.scale(_interpolate(eye, s, density, side, 0), 1.0 / cos_g)
         if terms:
@@ -495,15 +525,31 @@ def _gather_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, 
     n = image.shape[0]
     for block in prange(_n_blocks(n)):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        stack = new_stack()
-        for pixel in range(block * BLOCK, min(n, (block + 1) * BLOCK)):
-            total = (0.0, 0.0, 0.0)
-            start = pixel * eye_spp + first
-            for s in range(start, start + count):
-                sample = gather_sample(scene, bundle, eye, s, state, density, d_in, ray_gather, with_emission, stack)
-                total = vec.add(total, sample[0])
-            for c in range(3):
-                image[pixel, c] = total[c] / count
+        packet, stack, rows, seen, seen_side = _lane_scratch()
+        lo, hi = block * BLOCK, min(n, (block + 1) * BLOCK)
+        image[lo:hi, :] = 0.0
+        n_samples = (hi - lo) * count  # sample i of the block: pixel lo + i // count, its sample first + i % count
+        for group in range(0, n_samples, LANES):
+            for lane in range(LANES):
+                i = group + lane
+                rows[lane] = (lo + i // count) * eye_spp + first + i % count if i < n_samples else -1
+            if ray_gather:
+                trace_gather_rays(bvh, bundle, eye, rows, d_in, packet, stack, seen, seen_side)
+            for lane in range(min(LANES, n_samples - group)):
+                pixel = lo + (group + lane) // count
+                radiance = gather_sample(scene, eye, rows[lane], state, density, d_in, ray_gather, seen[lane],
+                                         seen_side[lane], with_emission)[0]
+                for c in range(3):
+                    image[pixel, c] += radiance[c] / count
+
+
+@jit
+def _lane_scratch():
+    """Scratch of one task of the gather: a packet, its stack, and per lane the eye-sample row
+    (-1 for an empty lane), the patch its final-gather ray meets (-1 for none) and that patch's
+    side facing back along the ray."""
+    return (new_packet(), new_stack(), np.empty(LANES, dtype=np.int64), np.empty(LANES, dtype=np.int64),
+            np.empty(LANES, dtype=np.int64))
 
 
 @jit
@@ -521,10 +567,17 @@ def _gather_terms_parallel(mesh, materials, emitters, bvh, lights, camera, max_d
     n = radiance.shape[0]
     for block in prange(_n_blocks(n)):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        stack = new_stack()
-        for s in range(block * BLOCK, min(n, (block + 1) * BLOCK)):
-            _store_terms(gather_sample(scene, bundle, eye, s, state, density, d_in, ray_gather, True, stack), s,
-                         radiance, w_eye, incoming_rw, incoming_rb)
+        packet, stack, rows, seen, seen_side = _lane_scratch()
+        lo, hi = block * BLOCK, min(n, (block + 1) * BLOCK)
+        for group in range(lo, hi, LANES):
+            for lane in range(LANES):
+                rows[lane] = group + lane if group + lane < hi else -1
+            if ray_gather:
+                trace_gather_rays(bvh, bundle, eye, rows, d_in, packet, stack, seen, seen_side)
+            for lane in range(min(LANES, hi - group)):
+                s = group + lane
+                _store_terms(gather_sample(scene, eye, s, state, density, d_in, ray_gather, seen[lane],
+                                           seen_side[lane], True), s, radiance, w_eye, incoming_rw, incoming_rb)
 
 
 @jit_noalloc
