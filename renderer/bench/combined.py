@@ -28,8 +28,8 @@ SINGLES = ("path", "bdpt", "raybundle")
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--seconds", type=float, default=15.0,
-                        help="equal-time budget per scene and technique (default: %(default)s; the issue's figures: 30 and 120)")
+    parser.add_argument("--seconds", type=float, default=30.0,
+                        help="equal-time budget per scene and technique (default: %(default)s, the issue's; 120 for its long figure)")
     parser.add_argument("--scenes", default="cornell-box,cornell-glossy,cornell-caustic,room",
                         help="comma-separated built-in scenes (default: %(default)s)")
     parser.add_argument("--weights", default="prefix,seed", help="weightings of the combined renderer, the first is "

@@ -7,9 +7,13 @@ One iteration of ``docs/raybundle.md`` with global direction ``d``:
    line the hits come sorted by t, and each pair of consecutive hits exchanges radiance
    both ways (:func:`transfer_line`). What a patch side receives is *flux* per unit
    solid angle: ``spacing^2 * L`` per line.
-2. :func:`vertex_density` turns the patches' ``flux / area`` into Gouraud vertex values.
+2. :func:`vertex_density` turns the patches' ``flux / area`` into Gouraud vertex values
+   (the patch gather needs them; the ray gather skips this step).
 3. :func:`bundle_gather` makes the eye image of the iteration at fixed primary hits (all
-   of them, or the subset of this iteration when the engine rotates over them).
+   of them, or the subset of this iteration when the engine rotates over them): by
+   default a final gather, one ray per hit along the direction (:func:`trace_gather_rays`),
+   else from the Gouraud values. :func:`emission_image` estimates the emission seen
+   directly apart, once.
 4. :func:`bundle_reflect` reflects the received flux towards the next direction and adds
    the source term: the state the next iteration transfers. The source is the emission
    (the plain iteration) or, with the first shot (:mod:`renderer.kernels.firstshot`), the
