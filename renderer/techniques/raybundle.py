@@ -7,12 +7,10 @@ iterations as independent, which they are not (each starts from the previous sta
 it understates the error; ``RayBundleIteration.variance()`` gives batch-mean variances
 instead (``docs/raybundle.md``).
 
-Options: ``patches`` (target count, default 25,000), ``max_edge`` (instead of a count),
-``lines`` (lines per axis, default 512), ``eye_spp`` (fixed primary hits per pixel,
-default 16), ``eye_per_iteration`` (of them gathered per iteration, in rotation; default 4),
-``burn_in`` (iterations before averaging, default 16), ``first_shot`` (direct light by light
-sampling, once; default 1, 0 for the plain iteration), ``first_shot_eye`` and
-``first_shot_patch`` (its sample pairs per pixel and per patch, default 64 and 16).
+Options (defaults and meanings in :class:`renderer.raybundle.RayBundleIteration` and
+``docs/raybundle.md``): ``patches``, ``max_edge``, ``lines``, ``eye_spp``,
+``eye_per_iteration``, ``gather`` (``ray`` or ``patch``), ``emission_spp``, ``burn_in``,
+``first_shot``, ``first_shot_eye`` and ``first_shot_patch``.
 """
 
 from __future__ import annotations
@@ -23,7 +21,8 @@ from renderer.raybundle import RayBundleIteration
 from renderer.render import register_technique
 from renderer.scene.model import Scene
 
-_OPTIONS = ("patches", "max_edge", "lines", "eye_spp", "eye_per_iteration", "burn_in", "first_shot", "first_shot_eye", "first_shot_patch")
+_OPTIONS = ("patches", "max_edge", "lines", "eye_spp", "eye_per_iteration", "gather", "emission_spp", "burn_in",
+            "first_shot", "first_shot_eye", "first_shot_patch")
 
 
 @register_technique("raybundle")
