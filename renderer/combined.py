@@ -296,13 +296,9 @@ class CombinedRenderer:
         if reuse_pilot not in (True, False):  # 1 / 0 accepted, as the command line's --option gives them
             raise ValueError(f"combined: reuse_pilot must be true or false (1 or 0), got {reuse_pilot!r}")
         self.reuse_pilot = bool(reuse_pilot)
-        # The seed weights are per eye sample, so their chain gathers all 16 samples each
-        # iteration: with the patch gather, which casts no ray (with a ray per sample, 89
-        # iterations in a 30 s cornell-box bench, against 1,335 for the prefix weights' chain,
-        # which gathers one sample per pixel and iteration by ray).
         self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in,
                                    first_shot_eye=eye_spp if first_shot_eye is None else first_shot_eye,
-                                   eye_per_iteration=eye_per_iteration, gather="patch" if weights == "seed" else "ray")
+                                   eye_per_iteration=eye_per_iteration)
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
         self.pilot: Pilot | None = None
@@ -323,8 +319,7 @@ class CombinedRenderer:
         start = time.perf_counter()
         BDPTImages(self.kernel_scene, self.bdpt_heuristic).add(0, np.zeros(self.height * self.width, dtype=np.int64))
         probe = RayBundleIteration(self.kernel_scene, patches=len(self.kernel_scene.mesh.triangles), lines=2,
-                                   eye_spp=1, burn_in=0, incoming_terms=self.weights == "seed",
-                                   gather=self.bundle_options["gather"])
+                                   eye_spp=1, burn_in=0, incoming_terms=self.weights == "seed")
         probe.step_terms() if self.weights == "seed" else probe.step()
         return time.perf_counter() - start
 
