@@ -47,7 +47,7 @@ from renderer.patches import Patches, subdivide
 
 DEFAULT_PATCHES = 25_000
 DEFAULT_LINES_PER_PATCH = 2.0  # lines crossing a patch of mean area in one iteration, on average
-DEFAULT_EYE_SPP = 8  # with the emission seen directly apart, 8 anti-alias the rest as well as 16 (docs)
+DEFAULT_EYE_SPP = 8  # with the emission seen directly apart, 8 beat 16 at equal time (docs/raybundle.md)
 DEFAULT_EYE_PER_ITERATION = {"ray": 1, "patch": 4}  # eye samples per pixel gathered in one iteration (in rotation)
 DEFAULT_EMISSION_SPP = 64  # camera samples per pixel of the emission seen directly
 GATHERS = ("ray", "patch")
@@ -217,7 +217,7 @@ class RayBundleIteration:
         meets (a final gather: exact at the hit, so the patch discretization enters one
         bounce later and is smoothed by the integral over the hemisphere); ``"patch"``
         interpolates the patches' received flux at the hit (Gouraud), which costs no ray
-        but shows the discretization directly (docs/raybundle.md, *Eye samples*).
+        but shows the discretization directly (docs/raybundle.md, *Gathering at the eye*).
     emission_spp
         Camera samples per pixel of the emission seen directly, estimated apart from the
         eye samples at set-up (a lamp seen edge-on needs many; each costs one ray); 0 takes
@@ -324,18 +324,17 @@ class RayBundleIteration:
         the batch means cannot see their error. Their spread over their count gives it.
         """
         spp, shape = self.eye_spp, (self.height, self.width)
-        fixed = self.eye.direct
-        if terms or self.emission_spp == 0:
-            fixed = fixed + self.eye.emission
+        eye_emission = terms or self.emission_spp == 0
+        fixed = self.eye.direct + self.eye.emission if eye_emission else self.eye.direct
         own = np.zeros(shape)
         if spp > 1:
             own = fixed.mean(axis=1).reshape(*shape, spp).var(axis=2, ddof=1) / spp
-        if not (terms or self.emission_spp == 0):
+        if not eye_emission:
             own = own + self.emission_variance.mean(axis=1).reshape(shape)
         return own
 
     def _transfer(self) -> None:
-        """Steps 1-2: transfer the state along this iteration's lines; vertex densities."""
+        """Steps 1-2: transfer the state along this iteration's lines; vertex densities (patch gather)."""
         cast, escaped = bundle_transfer(self.kernel_scene.bvh, self.bundle, self.direction, self.lines,
                                         self.shift_x, self.shift_y, self.state, self.scratch, self.flux)
         if self.gather == "patch":
