@@ -52,6 +52,7 @@ DEFAULT_EYE_PER_ITERATION = {"ray": 1, "patch": 4}  # eye samples per pixel gath
 DEFAULT_EMISSION_SPP = 64  # camera samples per pixel of the emission seen directly
 GATHERS = ("ray", "patch")
 DEFAULT_BURN_IN = 16
+DEFAULT_CHAINS = 3  # chains taking turns along the orthogonal axes of random frames
 DEFAULT_FIRST_SHOT_EYE = 128  # first-shot sample pairs per pixel, shared out over its eye samples
 DEFAULT_FIRST_SHOT_PATCH = 16  # fixed first-shot sample pairs per patch
 _DIRECTION_STREAM = 2**40  # the "pixel" index of the per-iteration random numbers
@@ -63,14 +64,31 @@ def _positive_int(name: str, value) -> int:
     return int(value)
 
 
-def iteration_direction(seed: int, iteration: int) -> tuple[np.ndarray, float, float]:
-    """Global direction (uniform on the sphere) and grid shift of ``iteration``."""
-    u = uniform_array(np.uint64(seed), np.uint64(_DIRECTION_STREAM), np.uint64(iteration), 4)
+def iteration_direction(seed: int, iteration: int, chains: int = 1) -> tuple[np.ndarray, float, float]:
+    """Global direction and grid shift of step ``iteration`` when ``chains`` chains take turns.
+
+    Steps ``k chains .. k chains + chains - 1`` take the axes of one uniformly random
+    orthonormal frame ``k`` (``chains`` <= 3): each axis alone is uniform on the sphere and
+    the frames are independent, so every chain's own directions are independent and uniform,
+    while the chains' directions of one frame are orthogonal (*Orthogonal chains* in
+    docs/raybundle.md). With one chain, the direction is the frame's first axis.
+    """
+    frame, axis = divmod(iteration, chains)
+    u = uniform_array(np.uint64(seed), np.uint64(_DIRECTION_STREAM), np.uint64(frame), 5)
     z = 1.0 - 2.0 * u[0]
     phi = 2.0 * math.pi * u[1]
     r = math.sqrt(max(0.0, 1.0 - z * z))
     d = np.array([r * math.cos(phi), r * math.sin(phi), z])
-    return d, float(u[2]), float(u[3])
+    if axis > 0:
+        # a uniform angle on the great circle orthogonal to d: the second axis; the third is their cross product
+        e1 = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(d, e1)
+        angle = 2.0 * math.pi * u[4]
+        second = math.cos(angle) * e1 + math.sin(angle) * e2
+        d = second if axis == 1 else np.cross(d, second)
+    shift = uniform_array(np.uint64(seed), np.uint64(_DIRECTION_STREAM), np.uint64(iteration), 4)
+    return d, float(shift[2]), float(shift[3])
 
 
 def default_lines(patches: Patches, radius: float, lines_per_patch: float = DEFAULT_LINES_PER_PATCH) -> int:
@@ -222,9 +240,15 @@ class RayBundleIteration:
         Camera samples per pixel of the emission seen directly, estimated apart from the
         eye samples at set-up (a lamp seen edge-on needs many; each costs one ray); 0 takes
         it from the eye samples.
+    chains
+        Independent chains (1 to 3) that take turns, step by step: the steps of one turn go
+        along the orthogonal axes of one random frame, so each chain's directions are
+        independent and uniform (each chain is unbiased) while one turn's gathers at a point
+        see orthogonal directions, which stratifies the turn's estimate of the incoming
+        light (docs/raybundle.md, *Orthogonal chains*). Each step is one iteration of one chain.
     burn_in
-        Iterations run before the running average starts, so that the first images,
-        which lack the longer paths, do not bias it.
+        Iterations of each chain run before the running average starts, so that the first
+        images, which lack the longer paths, do not bias it.
     incoming_terms
         Carry the incoming terms ``I_1, I_2`` of THEORY.md section 5 with the radiance.
     first_shot
@@ -241,7 +265,8 @@ class RayBundleIteration:
     def __init__(self, kernel_scene: KernelScene, patches: int | Patches = DEFAULT_PATCHES,
                  max_edge: float | None = None, lines: int | None = None, eye_spp: int = DEFAULT_EYE_SPP,
                  eye_per_iteration: int | None = None, gather: str = "ray", emission_spp: int = DEFAULT_EMISSION_SPP,
-                 burn_in: int = DEFAULT_BURN_IN, incoming_terms: bool = False, first_shot: bool = True,
+                 chains: int = DEFAULT_CHAINS, burn_in: int = DEFAULT_BURN_IN, incoming_terms: bool = False,
+                 first_shot: bool = True,
                  first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, first_shot_patch: int = DEFAULT_FIRST_SHOT_PATCH,
                  seed: int = 0):
         start = time.perf_counter()
@@ -259,6 +284,9 @@ class RayBundleIteration:
         if isinstance(emission_spp, bool) or int(emission_spp) != emission_spp or emission_spp < 0:
             raise ValueError(f"emission_spp: expected a non-negative integer, got {emission_spp!r}")
         self.emission_spp = int(emission_spp)
+        self.chains = _positive_int("chains", chains)
+        if self.chains > 3:
+            raise ValueError(f"chains: expected 1, 2 or 3 (the axes of one frame), got {chains!r}")
         if isinstance(burn_in, bool) or int(burn_in) != burn_in or burn_in < 0:
             raise ValueError(f"burn_in: expected a non-negative integer, got {burn_in!r}")
         self.burn_in = int(burn_in)
@@ -285,8 +313,8 @@ class RayBundleIteration:
         self.source = patch_light_samples(kernel_scene, self.bundle, first_shot_patch, self.seed)
         self.n_channels = ALL_CHANNELS if incoming_terms else RADIANCE_CHANNELS
         n_patches, n_vertices = self.patches.n_patches, self.patches.n_vertices
-        self.state = np.zeros((n_patches, 2, self.n_channels))
-        self.flux = np.zeros_like(self.state)
+        self.states = [np.zeros((n_patches, 2, self.n_channels)) for _ in range(self.chains)]
+        self.flux = np.zeros_like(self.states[0])
         self.scratch = new_transfer_scratch(n_patches, self.n_channels)
         self.density = np.zeros((n_vertices, 2, self.n_channels))
         cam = kernel_scene.camera
@@ -302,9 +330,21 @@ class RayBundleIteration:
         self.steps = 0  # iterations run, burn-in included
         self.lines_cast = 0
         self.escaped_power = 0.0  # RGB power that left through the lines' ends, summed
-        self.direction, self.shift_x, self.shift_y = iteration_direction(self.seed, 0)
-        bundle_reflect(kernel_scene, self.bundle, self.source, self.flux, self.direction, self.direction, self.state)
+        self.directions = [iteration_direction(self.seed, c, self.chains)[0] for c in range(self.chains)]
+        _, self.shift_x, self.shift_y = iteration_direction(self.seed, 0, self.chains)
+        for state, d in zip(self.states, self.directions):
+            bundle_reflect(kernel_scene, self.bundle, self.source, self.flux, d, d, state)
         self.setup_seconds = time.perf_counter() - start
+
+    @property
+    def state(self) -> np.ndarray:
+        """The state the next step transfers: that of chain ``steps mod chains``."""
+        return self.states[self.steps % self.chains]
+
+    @property
+    def direction(self) -> np.ndarray:
+        """The global direction of the next step (its chain's current direction)."""
+        return self.directions[self.steps % self.chains]
 
     @property
     def image(self) -> np.ndarray:
@@ -344,10 +384,13 @@ class RayBundleIteration:
 
     def _advance(self) -> None:
         """Step 4: draw the next direction and reflect the received flux towards it."""
+        chain = self.steps % self.chains
+        d_next = iteration_direction(self.seed, self.steps + self.chains, self.chains)[0]  # the chain's next step
+        bundle_reflect(self.kernel_scene, self.bundle, self.source, self.flux, self.directions[chain], d_next,
+                       self.states[chain])
+        self.directions[chain] = d_next
         self.steps += 1
-        d_next, self.shift_x, self.shift_y = iteration_direction(self.seed, self.steps)
-        bundle_reflect(self.kernel_scene, self.bundle, self.source, self.flux, self.direction, d_next, self.state)
-        self.direction = d_next
+        _, self.shift_x, self.shift_y = iteration_direction(self.seed, self.steps, self.chains)
 
     def step(self) -> np.ndarray:
         """Run one iteration and return its eye image [H, W, 3] (not added to the average).
@@ -381,8 +424,8 @@ class RayBundleIteration:
         return out
 
     def run_burn_in(self) -> None:
-        """Run the burn-in iterations if they have not run yet."""
-        while self.steps < self.burn_in:
+        """Run the burn-in iterations (``burn_in`` per chain) if they have not run yet."""
+        while self.steps < self.burn_in * self.chains:
             self._transfer()
             self._advance()
 

@@ -9,7 +9,7 @@ instead (``docs/raybundle.md``).
 
 Options (defaults and meanings in :class:`renderer.raybundle.RayBundleIteration` and
 ``docs/raybundle.md``): ``patches``, ``max_edge``, ``lines``, ``eye_spp``,
-``eye_per_iteration``, ``gather`` (``ray`` or ``patch``), ``emission_spp``, ``burn_in``,
+``eye_per_iteration``, ``gather`` (``ray`` or ``patch``), ``emission_spp``, ``chains``, ``burn_in``,
 ``first_shot``, ``first_shot_eye`` and ``first_shot_patch``.
 """
 
@@ -21,8 +21,8 @@ from renderer.raybundle import RayBundleIteration
 from renderer.render import register_technique
 from renderer.scene.model import Scene
 
-_OPTIONS = ("patches", "max_edge", "lines", "eye_spp", "eye_per_iteration", "gather", "emission_spp", "burn_in",
-            "first_shot", "first_shot_eye", "first_shot_patch")
+_OPTIONS = ("patches", "max_edge", "lines", "eye_spp", "eye_per_iteration", "gather", "emission_spp", "chains",
+            "burn_in", "first_shot", "first_shot_eye", "first_shot_patch")
 
 
 @register_technique("raybundle")

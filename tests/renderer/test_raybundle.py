@@ -257,6 +257,30 @@ def test_rotating_eye_blocks_cover_every_eye_sample_once_per_rotation(gather, de
     assert not np.allclose(blocks[0], blocks[1])  # the blocks see other points of the pixels
 
 
+def test_orthogonal_chains_take_uniform_independent_axes_of_random_frames():
+    # The steps of one turn of three chains take the three axes of one frame: orthonormal.
+    # Over 20,000 frames, each axis alone must be uniform on the sphere: its mean is 0 and its
+    # second moments are I / 3. With 20,000 iid unit vectors each mean component has standard
+    # deviation sqrt(1/3 / 20000) = 0.0041 and each second moment about sqrt(4/45 / 20000) =
+    # 0.0021 (at most); a chain's consecutive directions are independent, so their mean dot
+    # product has standard deviation 0.0041. The 39 checks at 5.7 standard deviations fail a
+    # correct generator with probability below 39 * 1.2e-8 < 1e-6.
+    n = 20_000
+    axes = np.array([[iteration_direction(5, 3 * k + c, 3)[0] for c in range(3)] for k in range(n)])
+    gram = np.einsum("kai,kbi->kab", axes, axes)
+    np.testing.assert_allclose(gram, np.broadcast_to(np.eye(3), gram.shape), atol=1e-12)
+    for c in range(3):
+        mean = axes[:, c].mean(axis=0)
+        second = np.einsum("ki,kj->ij", axes[:, c], axes[:, c]) / n
+        assert np.all(np.abs(mean) < 5.7 * math.sqrt(1.0 / 3.0 / n)), mean
+        assert np.all(np.abs(second - np.eye(3) / 3.0) < 5.7 * math.sqrt(4.0 / 45.0 / n)), second
+        consecutive = np.einsum("ki,ki->k", axes[:-1, c], axes[1:, c]).mean()
+        assert abs(consecutive) < 5.7 * math.sqrt(1.0 / 3.0 / n), consecutive
+    # one chain takes the frames' first axes; the grid shift belongs to the step, not the frame
+    np.testing.assert_array_equal(iteration_direction(5, 7)[0], iteration_direction(5, 21, 3)[0])
+    assert len({iteration_direction(5, 21 + c, 3)[1] for c in range(3)}) == 3
+
+
 def test_emission_image_agrees_with_the_eye_samples_emission_row_by_row():
     # The emission seen directly, from its own camera samples, and the emission the eye
     # samples see (another shift of the same sequence, so independent) estimate the same pixel
@@ -335,6 +359,6 @@ def test_runs_are_reproducible_and_seeds_differ():
 def test_bad_options_name_the_parameter():
     kernel_scene, _ = prepare_scene(enclosure())
     for name, value in (("lines", 0), ("eye_spp", 1.5), ("burn_in", -1), ("patches", 3), ("eye_per_iteration", 3),
-                        ("gather", "final"), ("emission_spp", -1)):
+                        ("gather", "final"), ("emission_spp", -1), ("chains", 4)):
         with pytest.raises(ValueError, match=name):
             RayBundleIteration(kernel_scene, **{name: value})
