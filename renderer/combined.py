@@ -296,9 +296,12 @@ class CombinedRenderer:
         if reuse_pilot not in (True, False):  # 1 / 0 accepted, as the command line's --option gives them
             raise ValueError(f"combined: reuse_pilot must be true or false (1 or 0), got {reuse_pilot!r}")
         self.reuse_pilot = bool(reuse_pilot)
+        # One chain: the pilot's few iterations are the chain's burn-in and its variances'
+        # sample; three chains would each get a third of them (measured at 30 s with three:
+        # relMSE 0.0020 on cornell-box and 0.0114 on cornell-glossy against 0.0017 and 0.0067).
         self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in,
                                    first_shot_eye=eye_spp if first_shot_eye is None else first_shot_eye,
-                                   eye_per_iteration=eye_per_iteration)
+                                   eye_per_iteration=eye_per_iteration, chains=1)
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
         self.pilot: Pilot | None = None
@@ -335,8 +338,8 @@ class CombinedRenderer:
         """Independent BDPT images and the ray-bundle chain's first iterations; variances and costs.
 
         The chain is built here once (its set-up timed apart) and goes on as the main run's
-        chain: the pilot's iterations are its burn-in, and :data:`BUNDLE_GAP` iterations more
-        separate them from the main run's average.
+        chain: the pilot's iterations are its burn-in, and :data:`BUNDLE_GAP` iterations more of
+        each of its chains separate them from the main run's average.
         """
         seed = _stream(self.seed, _PILOT_STREAM)
         share = None if self.budget is None else 0.5 * self.pilot_share * self.budget  # seconds per technique
@@ -388,7 +391,9 @@ class CombinedRenderer:
         var_bundles = np.maximum(var_bundles, self.bundle_floor * mean.mean(axis=2) ** 2)
         var_fixed = self._fixed_variance(chain) + self._bundle_bias_squared(chain.image, smooth, mask,
                                                                             var_bundles / iterations)
-        for _ in range(max(BUNDLE_GAP, self.bundle_options["burn_in"] - chain.steps)):
+        # every chain burnt in, and BUNDLE_GAP more iterations of each between pilot and main run
+        gap = max(BUNDLE_GAP * chain.chains, self.bundle_options["burn_in"] * chain.chains - chain.steps)
+        for _ in range(gap):
             chain.step()
         cost_bdpt, cost_iteration = self.given_costs
         self.pilot = Pilot(var_bdpt, np.maximum(var_both - var_bdpt, 0.0), var_bundles, var_fixed, mean, smooth, specular, mask,
