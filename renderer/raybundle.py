@@ -29,6 +29,9 @@ from renderer.kernels.firstshot import (
 )
 from renderer.kernels.raybundle import (
     ALL_CHANNELS,
+    GATHER_PATCH,
+    GATHER_RAY,
+    GATHER_RAY_FLAT,
     RADIANCE_CHANNELS,
     BundleData,
     EyeSamples,
@@ -41,16 +44,17 @@ from renderer.kernels.raybundle import (
     new_transfer_scratch,
     patch_normals,
     vertex_density,
+    vertex_state,
 )
 from renderer.kernels.rng import uniform_array
 from renderer.patches import Patches, subdivide
 
 DEFAULT_PATCHES = 25_000
-DEFAULT_LINES_PER_PATCH = 2.0  # lines crossing a patch of mean area in one iteration, on average
+DEFAULT_LINES_PER_PATCH = 1.0  # lines crossing a patch of mean area in one iteration, on average
 DEFAULT_EYE_SPP = 8  # with the emission seen directly apart, 8 beat 16 at equal time (docs/raybundle.md)
-DEFAULT_EYE_PER_ITERATION = {"ray": 1, "patch": 4}  # eye samples per pixel gathered in one iteration (in rotation)
+DEFAULT_EYE_PER_ITERATION = {"ray": 1, "ray-flat": 1, "patch": 4}  # eye samples per pixel gathered in one iteration (in rotation)
 DEFAULT_EMISSION_SPP = 64  # camera samples per pixel of the emission seen directly
-GATHERS = ("ray", "patch")
+GATHERS = {"ray": GATHER_RAY, "ray-flat": GATHER_RAY_FLAT, "patch": GATHER_PATCH}
 DEFAULT_BURN_IN = 16
 DEFAULT_CHAINS = 3  # chains taking turns along the orthogonal axes of random frames
 DEFAULT_FIRST_SHOT_EYE = 128  # first-shot sample pairs per pixel, shared out over its eye samples
@@ -99,7 +103,9 @@ def default_lines(patches: Patches, radius: float, lines_per_patch: float = DEFA
     ``lines = sqrt(8 R^2 lines_per_patch / A)``. An iteration's noise is mostly that of its one
     global direction, while the transfer's cost grows like ``lines^2``: at 25,000 patches the
     noise of 0.7 lines per patch was 1.10 (cornell-box) and 1.87 (room) times that of 11
-    lines per patch (512^2), of 2 lines per patch 1.09 times (room; docs/raybundle.md).
+    lines per patch (512^2), of 2 lines per patch 1.09 times (room; docs/raybundle.md), with
+    the flat ray gather. With the Gouraud ray gather, 1 line per patch beat 2 at equal time
+    on cornell-box by 4-9% (four paired seeds) and matched them on room.
     """
     mean_area = float(patches.patch_area.sum()) / patches.n_patches
     return max(8, math.ceil(math.sqrt(8.0 * radius * radius * lines_per_patch / mean_area)))
@@ -216,9 +222,10 @@ class RayBundleIteration:
         Subdivide by longest patch edge instead of by count (scene units).
     lines
         Lines per axis of the bundle grid over the bounding disk (``lines^2`` per iteration
-        up to the disk's share pi/4). Default :func:`default_lines`: about two lines per
-        patch and iteration (the noise of an iteration is that of its one direction; more
-        lines than that cost time and barely lower it).
+        up to the disk's share pi/4). Default :func:`default_lines`: about one line per
+        patch and iteration (the noise of an iteration is mostly that of its one direction,
+        and the Gouraud ray gather averages the line noise of neighbouring patches; more
+        lines cost time and barely lower it).
     eye_spp
         Fixed primary hits per pixel (stratified, box filter).
     eye_per_iteration
@@ -231,9 +238,11 @@ class RayBundleIteration:
         rotation keeps the anti-aliasing of all of them.
     gather
         How a primary hit gets this iteration's incoming radiance: ``"ray"`` (default) casts
-        the ray from the hit along the global direction and takes the state of the patch it
-        meets (a final gather: exact at the hit, so the patch discretization enters one
-        bounce later and is smoothed by the integral over the hemisphere); ``"patch"``
+        the ray from the hit along the global direction and reads the state where it meets a
+        patch (a final gather: exact at the hit, so the patch discretization enters one
+        bounce later and is smoothed by the integral over the hemisphere), Gouraud-
+        interpolated over the patches around that point, which averages their line noise;
+        ``"ray-flat"`` reads the state of the one patch the ray meets; ``"patch"``
         interpolates the patches' received flux at the hit (Gouraud), which costs no ray
         but shows the discretization directly (docs/raybundle.md, *Gathering at the eye*).
     emission_spp
@@ -316,7 +325,7 @@ class RayBundleIteration:
         self.states = [np.zeros((n_patches, 2, self.n_channels)) for _ in range(self.chains)]
         self.flux = np.zeros_like(self.states[0])
         self.scratch = new_transfer_scratch(n_patches, self.n_channels)
-        self.density = np.zeros((n_vertices, 2, self.n_channels))
+        self.density = np.zeros((n_vertices, 2, self.n_channels))  # the Gouraud vertex values the gather reads
         cam = kernel_scene.camera
         self.width, self.height = cam.width, cam.height
         self.emission = np.zeros((self.width * self.height, 3))  # the emission seen directly, if apart
@@ -374,11 +383,13 @@ class RayBundleIteration:
         return own
 
     def _transfer(self) -> None:
-        """Steps 1-2: transfer the state along this iteration's lines; vertex densities (patch gather)."""
+        """Steps 1-2: transfer the state along this iteration's lines; the vertex values the gather reads."""
         cast, escaped = bundle_transfer(self.kernel_scene.bvh, self.bundle, self.direction, self.lines,
                                         self.shift_x, self.shift_y, self.state, self.scratch, self.flux)
         if self.gather == "patch":
             vertex_density(self.bundle, self.flux, self.density)
+        elif self.gather == "ray":
+            vertex_state(self.bundle, self.state, self.density)
         self.lines_cast += int(cast)
         self.escaped_power += float(escaped)
 
@@ -401,7 +412,7 @@ class RayBundleIteration:
         blocks = self.eye_spp // self.eye_per_iteration
         first = (self.steps % blocks) * self.eye_per_iteration
         bundle_gather(self.kernel_scene, self.bundle, self.eye, self.eye_spp, first, self.eye_per_iteration, self.state,
-                      self.density, self.direction, self.gather == "ray", self.emission_spp == 0, self._frame)
+                      self.density, self.direction, GATHERS[self.gather], self.emission_spp == 0, self._frame)
         frame = (self._frame + self.emission).reshape(self.height, self.width, 3)
         self._advance()
         return frame
@@ -419,7 +430,7 @@ class RayBundleIteration:
         n = len(self.eye.patch)
         out = tuple(np.empty((n, 3)) for _ in range(4))
         bundle_gather_terms(self.kernel_scene, self.bundle, self.eye, self.state, self.density, self.direction,
-                            self.gather == "ray", *out)
+                            GATHERS[self.gather], *out)
         self._advance()
         return out
 

@@ -7,8 +7,9 @@ One iteration of ``docs/raybundle.md`` with global direction ``d``:
    line the hits come sorted by t, and each pair of consecutive hits exchanges radiance
    both ways (:func:`transfer_line`). What a patch side receives is *flux* per unit
    solid angle: ``spacing^2 * L`` per line.
-2. :func:`vertex_density` turns the patches' ``flux / area`` into Gouraud vertex values
-   (the patch gather needs them; the ray gather skips this step).
+2. Gouraud vertex values for the gather: of the state (:func:`vertex_state`, the default
+   ray gather reads them where its ray lands) or of the patches' ``flux / area``
+   (:func:`vertex_density`, the patch gather).
 3. :func:`bundle_gather` makes the eye image of the iteration at fixed primary hits (all
    of them, or the subset of this iteration when the engine rotates over them): by
    default a final gather, one ray per hit along the direction (:func:`trace_gather_rays`),
@@ -49,7 +50,7 @@ from .data import KernelScene
 from .firstshot import first_shot_reflected
 from .frame import frame_from_normal, to_local
 from .geometry import offset_origin, surface_point
-from .jit import jit, jit_noalloc, parallel_jit
+from .jit import jit, jit_inline, jit_noalloc, parallel_jit
 from .lattice import locate
 from .packet import LANES, clear_lane, new_packet, packet_closest_hit, packet_direction, set_ray
 from .lights import emitted
@@ -58,6 +59,7 @@ from .rng import sample_key, uniform
 TWO_PI = 2.0 * math.pi
 RADIANCE_CHANNELS = 3
 ALL_CHANNELS = 9  # radiance, I_1, I_2 (RGB each)
+GATHER_PATCH, GATHER_RAY_FLAT, GATHER_RAY = 0, 1, 2  # how the eye gets its incoming radiance (gather_sample)
 N_CHUNKS = 16  # line rows are split into this many chunks, whatever the thread count
 BLOCK = 256  # patches or pixels per task of a parallel loop (the scene tuple is built once per task)
 
@@ -329,6 +331,19 @@ def vertex_density(bundle, flux, density):
 
 
 @jit_noalloc
+def vertex_state(bundle, state, smooth):
+    """Gouraud vertex values of the state: ``smooth[v]`` = area-weighted mean of ``state`` over its patches."""
+    ptr, patches, weights = bundle.vertex_patch_ptr, bundle.vertex_patch, bundle.vertex_patch_weight
+    for v in range(smooth.shape[0]):
+        for side in range(2):
+            for c in range(smooth.shape[2]):
+                total = 0.0
+                for k in range(ptr[v], ptr[v + 1]):
+                    total += weights[k] * state[patches[k], side, c]
+                smooth[v, side, c] = total
+
+
+@jit_noalloc
 def _facing(n_g, side, d):
     """Whichever of ``+d`` / ``-d`` (an array or tuple) lies in the hemisphere of side ``side``."""
     s = n_g[0] * d[0] + n_g[1] * d[1] + n_g[2] * d[2]
@@ -339,7 +354,7 @@ def _facing(n_g, side, d):
     return (-d[0], -d[1], -d[2])
 
 
-@jit_noalloc
+@jit_inline
 def _reflection(materials, m, n_g, n_s, to_viewer, from_light):
     """``(f, cos_s, cos_g)`` for light arriving from ``from_light`` and leaving to ``to_viewer``."""
     frame = frame_from_normal(n_s)
@@ -371,11 +386,18 @@ def _reflect_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth,
     n = state.shape[0]
     for block in prange(_n_blocks(n)):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        for p in range(block * BLOCK, min(n, (block + 1) * BLOCK)):
-            _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, p)
+        _reflect_block(scene, bundle, source, flux, d_in, d_out, state, block * BLOCK, min(n, (block + 1) * BLOCK))
 
 
 @jit_noalloc
+def _reflect_block(scene, bundle, source, flux, d_in, d_out, state, lo, hi):
+    """Patches ``lo .. hi - 1`` of :func:`bundle_reflect`: one call per block, outside the
+    parallel loop, so that :func:`_reflect_patch` is inlined (see :func:`_gather_block`)."""
+    for p in range(lo, hi):
+        _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, p)
+
+
+@jit_inline
 def _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, p):
     """Both sides of patch ``p`` in :func:`bundle_reflect`."""
     mesh, materials = scene.mesh, scene.materials
@@ -420,9 +442,10 @@ def gather_ray(eye, s, d_in):
     return offset_origin(vec.row(eye.position, s), n_g, w), w
 
 
-@jit_noalloc
-def trace_gather_rays(bvh, bundle, eye, rows, d_in, packet, stack, seen, seen_side):
-    """The patch (``seen``, -1 for none) and its side facing back (``seen_side``) that the
+@jit_inline
+def trace_gather_rays(bvh, bundle, eye, rows, d_in, packet, stack, seen, seen_side, seen_vertex, seen_weight):
+    """The patch (``seen``, -1 for none), its side facing back (``seen_side``) and the hit's
+    Gouraud corners and weights (``seen_vertex``, ``seen_weight``, rows per lane) that the
     final-gather ray of each eye sample ``rows[lane]`` meets first; one packet for all lanes.
 
     The rays of neighbouring samples share their direction and nearly their origins, so
@@ -444,21 +467,32 @@ def trace_gather_rays(bvh, bundle, eye, rows, d_in, packet, stack, seen, seen_si
         if packet.best_t[lane] < 0.0 or slot < 0:
             continue
         tri = bvh.tri_index[slot]
-        local = locate(bundle.tri_n[tri], packet.best_b1[lane], packet.best_b2[lane])[0]
+        local, c0, c1, c2, w0, w1, w2 = locate(bundle.tri_n[tri], packet.best_b1[lane], packet.best_b2[lane])
         seen[lane] = bundle.tri_patch_offset[tri] + local
+        base = bundle.tri_vertex_offset[tri]
+        seen_vertex[lane, 0] = bundle.lattice_to_vertex[base + c0]
+        seen_vertex[lane, 1] = bundle.lattice_to_vertex[base + c1]
+        seen_vertex[lane, 2] = bundle.lattice_to_vertex[base + c2]
+        seen_weight[lane, 0] = w0
+        seen_weight[lane, 1] = w1
+        seen_weight[lane, 2] = w2
         seen_side[lane] = side_towards(vec.row(bundle.tri_normal, tri), vec.neg(packet_direction(packet, lane)))
 
 
-@jit_noalloc
-def gather_sample(scene, eye, s, state, density, d_in, ray_gather, seen, seen_side, with_emission):
+@jit_inline
+def gather_sample(scene, eye, s, state, density, d_in, mode, seen, seen_side, seen_vertex, seen_weight, with_emission):
     """One eye sample of the iteration: ``(radiance, w_eye, I_1, I_2)``.
 
     ``radiance = Le + direct + 2pi f cos_s L_in`` (``Le`` only ``with_emission``: the engine
     may estimate the emission seen directly with its own camera samples). The incoming
-    radiance ``L_in`` from this iteration's direction is, with ``ray_gather``, the state of
-    side ``seen_side`` of patch ``seen``, the one the final-gather ray from the hit meets
-    (:func:`trace_gather_rays`; exact at the hit, so the patches' discretization enters one
-    bounce later), else the Gouraud interpolation of ``density`` (``flux / area`` of the
+    radiance ``L_in`` from this iteration's direction comes, by ``mode``, from the point the
+    final-gather ray from the hit meets (:func:`trace_gather_rays`; exact at the hit, so the
+    patches' discretization enters one bounce later): ``GATHER_RAY`` reads ``density``
+    there, the state's Gouraud vertex values (:func:`vertex_state`) at corners
+    ``seen_vertex`` with weights ``seen_weight``, which averages the line noise of the
+    patches around the point; ``GATHER_RAY_FLAT`` reads the state of side ``seen_side`` of
+    patch ``seen`` itself; ``GATHER_PATCH`` casts no ray and takes the Gouraud
+    interpolation of ``density`` at the eye's own hit (``flux / area`` of the
     patches around the hit) over ``cos_g``. ``w_eye = f cos_s`` is the photon-reflection
     density w(omega_eye, omega_1) of THEORY.md section 5 and ``I_1, I_2`` the incoming terms
     at the hit (zero without them).
@@ -482,12 +516,18 @@ def gather_sample(scene, eye, s, state, density, d_in, ray_gather, seen, seen_si
     if cos_g <= 0.0:
         return source, zero, direct_rw, direct_rb
     incoming, i1, i2 = zero, zero, zero
-    if ray_gather:
+    if mode == GATHER_RAY_FLAT:
         if seen >= 0:
             incoming = (state[seen, seen_side, 0], state[seen, seen_side, 1], state[seen, seen_side, 2])
             if terms:
                 i1 = (state[seen, seen_side, 3], state[seen, seen_side, 4], state[seen, seen_side, 5])
                 i2 = (state[seen, seen_side, 6], state[seen, seen_side, 7], state[seen, seen_side, 8])
+    elif mode == GATHER_RAY:
+        if seen >= 0:
+            incoming = _weighted(density, seen_vertex, seen_weight, seen_side, 0)
+            if terms:
+                i1 = _weighted(density, seen_vertex, seen_weight, seen_side, 3)
+                i2 = _weighted(density, seen_vertex, seen_weight, seen_side, 6)
     else:
         incoming = vec.scale(_interpolate(eye, s, density, side, 0), 1.0 / cos_g)
         if terms:
@@ -497,6 +537,18 @@ def gather_sample(scene, eye, s, state, density, d_in, ray_gather, seen, seen_si
     if not terms:
         return radiance, vec.scale(f, cos_s), zero, zero
     return radiance, vec.scale(f, cos_s), vec.add(direct_rw, i1), vec.add(direct_rb, i2)
+
+
+@jit_noalloc
+def _weighted(values, vertex, weight, side, first):
+    """Gouraud value of channels ``first .. first + 2`` at corners ``vertex`` with weights ``weight``."""
+    v0, v1, v2 = vertex[0], vertex[1], vertex[2]
+    w0, w1, w2 = weight[0], weight[1], weight[2]
+    return (
+        w0 * values[v0, side, first] + w1 * values[v1, side, first] + w2 * values[v2, side, first],
+        w0 * values[v0, side, first + 1] + w1 * values[v1, side, first + 1] + w2 * values[v2, side, first + 1],
+        w0 * values[v0, side, first + 2] + w1 * values[v1, side, first + 2] + w2 * values[v2, side, first + 2],
+    )
 
 
 @jit_noalloc
@@ -512,39 +564,52 @@ def _interpolate(eye, s, density, side, first):
 
 
 @jit
-def bundle_gather(scene, bundle, eye, eye_spp, first, count, state, density, d_in, ray_gather, with_emission, image):
+def bundle_gather(scene, bundle, eye, eye_spp, first, count, state, density, d_in, mode, with_emission, image):
     """The eye image of one iteration: ``image[pixel]`` = mean of the pixel's samples ``first .. first + count - 1``.
 
     ``first = 0, count = eye_spp`` gathers all of them; the engine rotates over blocks. See
-    :func:`gather_sample` for ``ray_gather`` and ``with_emission``.
+    :func:`gather_sample` for ``mode`` and ``with_emission``.
     """
     _gather_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
-        scene.max_depth, scene.rr_depth, bundle, eye, eye_spp, first, count, state, density, d_in, ray_gather,
+        scene.max_depth, scene.rr_depth, bundle, eye, eye_spp, first, count, state, density, d_in, mode,
         with_emission, image)
 
 
 @parallel_jit
 def _gather_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, eye, eye_spp, first,
-                     count, state, density, d_in, ray_gather, with_emission, image):
+                     count, state, density, d_in, mode, with_emission, image):
     n = image.shape[0]
     for block in prange(_n_blocks(n)):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        packet, stack, rows, seen, seen_side = _lane_scratch()
-        lo, hi = block * BLOCK, min(n, (block + 1) * BLOCK)
-        image[lo:hi, :] = 0.0
-        n_samples = (hi - lo) * count  # sample i of the block: pixel lo + i // count, its sample first + i % count
-        for group in range(0, n_samples, LANES):
-            for lane in range(LANES):
-                i = group + lane
-                rows[lane] = (lo + i // count) * eye_spp + first + i % count if i < n_samples else -1
-            if ray_gather:
-                trace_gather_rays(bvh, bundle, eye, rows, d_in, packet, stack, seen, seen_side)
-            for lane in range(min(LANES, n_samples - group)):
-                pixel = lo + (group + lane) // count
-                radiance = gather_sample(scene, eye, rows[lane], state, density, d_in, ray_gather, seen[lane],
-                                         seen_side[lane], with_emission)[0]
-                for c in range(3):
-                    image[pixel, c] += radiance[c] / count
+        packet, stack, rows, seen, seen_side, seen_vertex, seen_weight = _lane_scratch()
+        _gather_block(scene, bundle, eye, eye_spp, first, count, state, density, d_in, mode, with_emission, image,
+                      block * BLOCK, min(n, (block + 1) * BLOCK), packet, stack, rows, seen, seen_side, seen_vertex,
+                      seen_weight)
+
+
+@jit_noalloc
+def _gather_block(scene, bundle, eye, eye_spp, first, count, state, density, d_in, mode, with_emission, image, lo, hi,
+                  packet, stack, rows, seen, seen_side, seen_vertex, seen_weight):
+    """Pixels ``lo .. hi - 1`` of :func:`bundle_gather`, in packets of ``LANES`` samples.
+
+    One call per block, outside the parallel loop: the per-sample kernels are inlined here,
+    where numba's parallel transforms do not touch them.
+    """
+    image[lo:hi, :] = 0.0
+    n_samples = (hi - lo) * count  # sample i of the block: pixel lo + i // count, its sample first + i % count
+    for group in range(0, n_samples, LANES):
+        for lane in range(LANES):
+            i = group + lane
+            rows[lane] = (lo + i // count) * eye_spp + first + i % count if i < n_samples else -1
+        if mode != GATHER_PATCH:
+            trace_gather_rays(scene.bvh, bundle, eye, rows, d_in, packet, stack, seen, seen_side, seen_vertex,
+                              seen_weight)
+        for lane in range(min(LANES, n_samples - group)):
+            pixel = lo + (group + lane) // count
+            radiance = gather_sample(scene, eye, rows[lane], state, density, d_in, mode, seen[lane],
+                                     seen_side[lane], seen_vertex[lane], seen_weight[lane], with_emission)[0]
+            for c in range(3):
+                image[pixel, c] += radiance[c] / count
 
 
 @jit
@@ -553,35 +618,46 @@ def _lane_scratch():
     (-1 for an empty lane), the patch its final-gather ray meets (-1 for none) and that patch's
     side facing back along the ray."""
     return (new_packet(), new_stack(), np.empty(LANES, dtype=np.int64), np.empty(LANES, dtype=np.int64),
-            np.empty(LANES, dtype=np.int64))
+            np.empty(LANES, dtype=np.int64), np.zeros((LANES, 3), dtype=np.int64), np.zeros((LANES, 3)))
 
 
 @jit
-def bundle_gather_terms(scene, bundle, eye, state, density, d_in, ray_gather, radiance, w_eye, incoming_rw,
+def bundle_gather_terms(scene, bundle, eye, state, density, d_in, mode, radiance, w_eye, incoming_rw,
                         incoming_rb):
     """Per eye sample, emission included: radiance, ``w_eye`` and the incoming terms (see :func:`gather_sample`)."""
     _gather_terms_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
-        scene.max_depth, scene.rr_depth, bundle, eye, state, density, d_in, ray_gather, radiance, w_eye, incoming_rw,
+        scene.max_depth, scene.rr_depth, bundle, eye, state, density, d_in, mode, radiance, w_eye, incoming_rw,
         incoming_rb)
 
 
 @parallel_jit
 def _gather_terms_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, eye, state,
-                           density, d_in, ray_gather, radiance, w_eye, incoming_rw, incoming_rb):
+                           density, d_in, mode, radiance, w_eye, incoming_rw, incoming_rb):
     n = radiance.shape[0]
     for block in prange(_n_blocks(n)):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        packet, stack, rows, seen, seen_side = _lane_scratch()
-        lo, hi = block * BLOCK, min(n, (block + 1) * BLOCK)
-        for group in range(lo, hi, LANES):
-            for lane in range(LANES):
-                rows[lane] = group + lane if group + lane < hi else -1
-            if ray_gather:
-                trace_gather_rays(bvh, bundle, eye, rows, d_in, packet, stack, seen, seen_side)
-            for lane in range(min(LANES, hi - group)):
-                s = group + lane
-                _store_terms(gather_sample(scene, eye, s, state, density, d_in, ray_gather, seen[lane],
-                                           seen_side[lane], True), s, radiance, w_eye, incoming_rw, incoming_rb)
+        packet, stack, rows, seen, seen_side, seen_vertex, seen_weight = _lane_scratch()
+        _gather_terms_block(scene, bundle, eye, state, density, d_in, mode, radiance, w_eye, incoming_rw, incoming_rb,
+                            block * BLOCK, min(n, (block + 1) * BLOCK), packet, stack, rows, seen, seen_side,
+                            seen_vertex, seen_weight)
+
+
+@jit_noalloc
+def _gather_terms_block(scene, bundle, eye, state, density, d_in, mode, radiance, w_eye, incoming_rw, incoming_rb, lo,
+                        hi, packet, stack, rows, seen, seen_side, seen_vertex, seen_weight):
+    """Eye samples ``lo .. hi - 1`` of :func:`bundle_gather_terms` (outside the parallel loop, as in
+    :func:`_gather_block`)."""
+    for group in range(lo, hi, LANES):
+        for lane in range(LANES):
+            rows[lane] = group + lane if group + lane < hi else -1
+        if mode != GATHER_PATCH:
+            trace_gather_rays(scene.bvh, bundle, eye, rows, d_in, packet, stack, seen, seen_side, seen_vertex,
+                              seen_weight)
+        for lane in range(min(LANES, hi - group)):
+            s = group + lane
+            _store_terms(gather_sample(scene, eye, s, state, density, d_in, mode, seen[lane], seen_side[lane],
+                                       seen_vertex[lane], seen_weight[lane], True), s, radiance, w_eye, incoming_rw,
+                         incoming_rb)
 
 
 @jit_noalloc

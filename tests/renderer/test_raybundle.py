@@ -21,7 +21,7 @@ from renderer.kernels.raybundle import (
     sobol_2,
     transfer_line,
 )
-from renderer.raybundle import RayBundleIteration, iteration_direction
+from renderer.raybundle import GATHERS, RayBundleIteration, iteration_direction
 from renderer.scene.builtin import load_builtin, reference
 from renderer.scene.model import ROUGH_CONDUCTOR
 from tests.renderer.raybundle_scenes import ALBEDO, LE, box_quads, enclosure, one_thread, scene_of_quads  # noqa: F401 (fixture)
@@ -140,7 +140,7 @@ def _small_enclosure():
     return prepare_scene(scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0))))[0]
 
 
-@pytest.mark.parametrize("gather", ["ray", "patch"])
+@pytest.mark.parametrize("gather", ["ray", "ray-flat", "patch"])
 def test_enclosure_with_first_shot_converges_to_the_known_answer(one_thread, gather):
     # The first shot is fixed for a whole run, so batches of one run share its error: the
     # replicates are independent runs (own seed, own first shot), whose means are iid.
@@ -233,7 +233,7 @@ def test_first_shot_of_diffuse_patches_is_cached_and_equals_the_sum_over_its_sam
         np.testing.assert_allclose(cached, summed, rtol=1e-12, atol=1e-300)
 
 
-@pytest.mark.parametrize("gather, default_per_iteration", [("ray", 1), ("patch", 4)])
+@pytest.mark.parametrize("gather, default_per_iteration", [("ray", 1), ("ray-flat", 1), ("patch", 4)])
 def test_rotating_eye_blocks_cover_every_eye_sample_once_per_rotation(gather, default_per_iteration):
     # iteration n gathers block n mod m of each pixel's samples; over m iterations with the
     # same state and densities the mean is the gather of all eye_spp samples; the engine's
@@ -249,7 +249,7 @@ def test_rotating_eye_blocks_cover_every_eye_sample_once_per_rotation(gather, de
     def gathered(first, count):
         image = np.empty((n_pixels, 3))
         bundle_gather(kernel_scene, engine.bundle, engine.eye, 16, first, count, state, density, engine.direction,
-                      gather == "ray", True, image)
+                      GATHERS[gather], True, image)
         return image
 
     blocks = [gathered(first, 4) for first in range(0, 16, 4)]

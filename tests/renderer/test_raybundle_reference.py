@@ -59,8 +59,9 @@ def test_discretization_error_falls_as_patches_are_added(name, counts, gather, m
     # Measured at CI scale (60 iterations per run), error (standard error), patch gather:
     # cornell-box 0.0098 (0.0018) / -0.0027 (0.0011) / -0.0041 (0.0012), below the noise from
     # 400 patches on; room, mirror pixels left out, 0.0185 (0.0032) / 0.0086 (0.0025) /
-    # 0.0057 (0.0024). Ray gather, cornell-box: 0.0027 (0.0015) / -0.0034 (0.0009) /
-    # -0.0039 (0.0009), already at the floor with 36 patches, so only "no rise" is asserted.
+    # 0.0057 (0.0024). Ray gather (Gouraud where its ray lands), cornell-box: 0.0051 (0.0017)
+    # / 0.0008 (0.0005) / 0.0015 (0.0006), near the floor with 36 patches already, so only
+    # "no rise" is asserted (the flat ray gather gave 0.0050 / 0.0010 / 0.0015).
     # Each inequality holds with a margin of 5.5 combined standard errors of the means of the
     # 64 blocks of 4 x 4 pixels (taken as independent; their spread also holds the spatial
     # variation of the bias, which only widens the margin): a correct renderer fails one of
