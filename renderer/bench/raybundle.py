@@ -32,7 +32,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--scenes", default="cornell-box,cornell-glossy,room", help="comma-separated built-in scenes (default: %(default)s)")
     parser.add_argument("--patches", type=int, default=25_000, help="patch count (default: %(default)s)")
     parser.add_argument("--lines", type=int, default=None,
-                        help="lines per axis of a bundle (default: the engine's, about two lines per patch)")
+                        help="lines per axis of a bundle (default: the engine's, about one line per patch)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     parser.add_argument("--patch-study", action="store_true", help="also run the three-patch-count study")
     parser.add_argument("--study-counts", default="1,2500,25000",
