@@ -330,11 +330,18 @@ def vertex_density(bundle, flux, density):
                 density[v, side, c] = total
 
 
-@jit_noalloc
+@parallel_jit
 def vertex_state(bundle, state, smooth):
     """Gouraud vertex values of the state: ``smooth[v]`` = area-weighted mean of ``state`` over its patches."""
-    ptr, patches, weights = bundle.vertex_patch_ptr, bundle.vertex_patch, bundle.vertex_patch_weight
-    for v in range(smooth.shape[0]):
+    n = smooth.shape[0]
+    for block in prange(_n_blocks(n)):
+        _vertex_state_block(bundle.vertex_patch_ptr, bundle.vertex_patch, bundle.vertex_patch_weight, state, smooth,
+                            block * BLOCK, min(n, (block + 1) * BLOCK))
+
+
+@jit_noalloc
+def _vertex_state_block(ptr, patches, weights, state, smooth, lo, hi):
+    for v in range(lo, hi):
         for side in range(2):
             for c in range(smooth.shape[2]):
                 total = 0.0
