@@ -52,16 +52,17 @@ from renderer.compare import RELMSE_EPSILON
 from renderer.kernels.combined import KINDS, SEED, SMOOTH, SPECULAR, combined_pass
 from renderer.kernels.data import KernelScene
 from renderer.kernels.rng import mix64
-from renderer.raybundle import BatchMeans, RayBundleIteration
+from renderer.raybundle import DEFAULT_EYE_SPP, DEFAULT_FIRST_SHOT_EYE, BatchMeans, RayBundleIteration
 from renderer.scene.model import BLEND, CONDUCTOR
 
 WEIGHTINGS = ("prefix", "seed")
 OBJECTIVES = ("relative", "absolute")
 SPLAT_BLOCKS = 8
-EYE_SPP = 16  # fixed eye samples per pixel of the ray-bundle chain, one first-shot pair each
+EYE_SPP = DEFAULT_EYE_SPP  # fixed eye samples per pixel of the ray-bundle chain, as the ray-bundle technique's
 _PILOT_STREAM, _MAIN_STREAM, _BUNDLE_STREAM = 0x51, 0xA7, 0x3D
 _PILOT_BURN_IN = 2  # iterations before the pilot's batch means: the first ones lack the longer paths
 ROUND_STEP = 0.25  # a timed render advances by quarter rounds, so that its last step overshoots little
+BIAS_CHI2 = 16.27  # chi-square (3 channels) a pixel's bias estimate must pass: P = 0.001 where there is none
 BUNDLE_GAP = 4  # iterations dropped between pilot and main run, so the main images forget the pilot's
 
 
@@ -251,18 +252,20 @@ class CombinedRenderer:
     from rare directions, which a short pilot misses: docs/combined.md, Limits),
     ``reuse_pilot`` (True: half of the pilot's BDPT batches enter the final image at the share
     of :meth:`pilot_share_of`, the other half measures), and the ray-bundle options ``patches``,
-    ``lines``, ``eye_spp``, ``eye_per_iteration``, ``burn_in`` and ``first_shot_eye`` (first-shot sample pairs per pixel;
-    default one per eye sample, 16 against the ray-bundle technique's 64: BDPT renders the
-    direct light too, and the allocation sees the first shot's noise in ``var_f``).
+    ``lines``, ``eye_spp``, ``eye_per_iteration``, ``burn_in`` and ``first_shot_eye`` (first-shot sample pairs per pixel),
+    with the ray-bundle technique's defaults but one chain. (One first-shot pair per eye
+    sample and 16 eye samples, the earlier defaults, left a fixed direct-light error that no
+    weight removes: on cornell-box at 30 s the chain's own image had relMSE 0.0012 against
+    0.00048 with 8 eye samples and 128 pairs, docs/combined.md.)
     """
 
     def __init__(self, kernel_scene: KernelScene, seed: int = 0, weights: str = "prefix",
                  objective: str = "relative", pilot_spp: int = 8, pilot_iterations: int = 64, min_spp: int | None = None,
-                 bdpt_heuristic: str = "power", patches: int = 25_000, lines: int = 256, eye_spp: int = EYE_SPP,
+                 bdpt_heuristic: str = "power", patches: int = 25_000, lines: int | None = None, eye_spp: int = EYE_SPP,
                  burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 8, cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,
-                 first_shot_eye: int | None = None, eye_per_iteration: int | None = None):
+                 first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None):
         if weights not in WEIGHTINGS:
             raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
         if objective not in OBJECTIVES:
@@ -300,7 +303,7 @@ class CombinedRenderer:
         # sample; three chains would each get a third of them (measured at 30 s with three:
         # relMSE 0.0020 on cornell-box and 0.0114 on cornell-glossy against 0.0017 and 0.0067).
         self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in,
-                                   first_shot_eye=eye_spp if first_shot_eye is None else first_shot_eye,
+                                   first_shot_eye=first_shot_eye,
                                    eye_per_iteration=eye_per_iteration, chains=1)
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
@@ -420,7 +423,12 @@ class CombinedRenderer:
         Ray bundles converge to their patch-discretized answer: on glossy surfaces that can be
         far from the true image, and no batch mean sees it. BDPT's pilot image of the smooth
         class (what ray bundles estimate) is unbiased, so ``(pool(R) - pool(S))^2`` minus the two pooled means' variances estimates the squared
-        bias per channel (clamped at 0; mean over the channels). It is an error no iteration
+        bias per channel (clamped at 0; mean over the channels). A pixel keeps it only where
+        the three channels' squared differences over their noise sum past :data:`BIAS_CHI2`
+        (chi-square, false alarm 0.001 where there is no bias): with a few pilot samples the
+        clamped estimate is mostly noise, and on cornell-box, where the bias is small, it
+        gave BDPT the weight on 5% of the pixels and doubled the combined relMSE (0.0010
+        against 0.00073 gated, one seed, 30 s). It is an error no iteration
         removes, so it joins the iteration floor ``var_f``. The pilot's images are independent
         of the main run's, so weights that read them keep the sum unbiased with respect to the
         ray bundles' own limit.
@@ -430,12 +438,14 @@ class CombinedRenderer:
         pixels = box_filter(mask.astype(np.float64), radius) * (2 * radius + 1) ** 2
         per_sample = bdpt_batches.var(axis=0, ddof=1)
         squared = np.zeros((self.height, self.width))
+        statistic = np.zeros((self.height, self.width))
         for c in range(3):
             difference = (masked_pool(bundles[..., c], mask, radius)
                           - masked_pool(bdpt_batches[..., c].mean(axis=0), mask, radius))
-            noise = masked_pool(per_sample[..., c], mask, radius) / (batches * np.maximum(pixels, 1.0))
-            squared += np.maximum(difference * difference - noise - bundles_variance, 0.0) / 3.0
-        return squared
+            noise = masked_pool(per_sample[..., c], mask, radius) / (batches * np.maximum(pixels, 1.0)) + bundles_variance
+            squared += np.maximum(difference * difference - noise, 0.0) / 3.0
+            statistic += difference * difference / np.maximum(noise, np.finfo(float).tiny)
+        return np.where(statistic > BIAS_CHI2, squared, 0.0)
 
     # -- 2. allocation --------------------------------------------------------------------
 

@@ -35,7 +35,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--weights", default="prefix,seed", help="weightings of the combined renderer, the first is "
                         "the headline (default: %(default)s)")
     parser.add_argument("--patches", type=int, default=10_000, help="ray-bundle patches (default: %(default)s)")
-    parser.add_argument("--lines", type=int, default=256, help="ray-bundle lines per axis (default: %(default)s)")
+    parser.add_argument("--lines", type=int, default=None,
+                        help="ray-bundle lines per axis (default: the engine's, about one line per patch)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     parser.add_argument("--no-mitsuba", action="store_true", help="do not run Mitsuba 3 even when installed")
     parser.add_argument("--bias", action="store_true", help="also estimate each weighting's bias from two renders")
@@ -96,7 +97,8 @@ def run(args) -> dict:
     if args.binning < 1:
         raise ValueError(f"bench combined: --binning must be a positive integer, got {args.binning}")
     print(f"# NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'default')}, cpus={os.cpu_count()}, "
-          f"{args.seconds:g} s per technique and scene; ray bundles {args.patches} patches, {args.lines}^2 lines",
+          f"{args.seconds:g} s per technique and scene; ray bundles {args.patches} patches, "
+          f"{'default' if args.lines is None else f'{args.lines}^2'} lines",
           flush=True)
     mitsuba = None if args.no_mitsuba or args.binning > 1 else _choose_variant("auto")
     bundle_options = {"patches": args.patches, "lines": args.lines}
