@@ -35,6 +35,7 @@ from renderer.kernels.raybundle import (
     RADIANCE_CHANNELS,
     BundleData,
     EyeSamples,
+    accumulate_frame,
     bundle_gather,
     bundle_gather_terms,
     bundle_reflect,
@@ -200,6 +201,10 @@ class BatchMeans:
     def add(self, image: np.ndarray) -> None:
         """Add one image; a batch closes every ``batch`` images."""
         self.current += image
+        self.added()
+
+    def added(self) -> None:
+        """Count one image its caller has already added into :attr:`current` (a batch may close)."""
         self.in_current += 1
         if self.in_current == self.batch:
             mean = self.current / self.batch
@@ -412,19 +417,22 @@ class RayBundleIteration:
         self.steps += 1
         _, self.shift_x, self.shift_y = iteration_direction(self.seed, self.steps, self.chains)
 
-    def step(self) -> np.ndarray:
+    def step(self, into: bool = True) -> np.ndarray | None:
         """Run one iteration and return its eye image [H, W, 3] (not added to the average).
 
         The image is gathered at this iteration's ``eye_per_iteration`` hits per pixel.
+        ``into=False`` leaves it, without the emission seen directly, in ``_frame`` and
+        returns nothing (what :meth:`iterate` needs).
         """
         self._transfer()
         blocks = self.eye_spp // self.eye_per_iteration
         first = (self.steps % blocks) * self.eye_per_iteration
         bundle_gather(self.kernel_scene, self.bundle, self.eye, self.eye_spp, first, self.eye_per_iteration, self.state,
                       self.density, self.direction, GATHERS[self.gather], self.emission_spp == 0, self._frame)
-        frame = (self._frame + self.emission).reshape(self.height, self.width, 3)
         self._advance()
-        return frame
+        if not into:
+            return None
+        return (self._frame + self.emission).reshape(self.height, self.width, 3)
 
     def step_terms(self) -> tuple[np.ndarray, ...]:
         """Run one iteration; per eye sample ``(radiance, w_eye, I_1, I_2)``, each [S, 3].
@@ -457,16 +465,15 @@ class RayBundleIteration:
         """
         self.run_burn_in()
         bad = 0
+        total, current = self.total.reshape(-1, 3), self.batches.current.reshape(-1, 3)
         for _ in range(int(n)):
-            frame = self.step()
-            finite = np.isfinite(frame)
-            if not finite.all():
-                bad += int((~finite.all(axis=2)).sum())
-                frame = np.where(finite.all(axis=2)[..., None], frame, 0.0)
-            self.total += frame
-            self.batches.add(frame)
+            self.step(into=False)
+            # the frame with the emission, non-finite pixels zeroed, added to the average and the batch
+            bad += int(accumulate_frame(self._frame, self.emission, total, current))
+            self.batches.added()
             self.iterations += 1
             if film is not None:
+                frame = self._frame.reshape(self.height, self.width, 3)
                 film.total += frame
                 film.total_sq += frame * frame
                 film.count += 1

@@ -755,6 +755,29 @@ def _eye_sample(scene, bundle, pixel, k, eye_spp, s, seed, stack, patch, triangl
         position[s, c] = x[c]
 
 
+@jit_noalloc
+def accumulate_frame(frame, emission, total, current):
+    """``frame += emission`` per pixel, a pixel with a non-finite value zeroed, then added into
+    ``total`` and ``current`` (all [N, 3]); returns the number of pixels zeroed.
+
+    One pass for what the engine does after every iteration (four array passes in numpy).
+    """
+    bad = 0
+    for i in range(frame.shape[0]):
+        finite = True
+        for c in range(3):
+            frame[i, c] += emission[i, c]
+            finite = finite and math.isfinite(frame[i, c])
+        if not finite:
+            bad += 1
+            for c in range(3):
+                frame[i, c] = 0.0
+        for c in range(3):
+            total[i, c] += frame[i, c]
+            current[i, c] += frame[i, c]
+    return bad
+
+
 _EMISSION_SAMPLE = 1  # sample index of the emission image's per-pixel shift (the eye samples use 0)
 
 

@@ -13,6 +13,7 @@ from scipy import stats
 from renderer.bench.raybundle import downsampled
 from renderer.kernels.data import prepare_scene
 from renderer.kernels.raybundle import (
+    accumulate_frame,
     bundle_gather,
     bundle_reflect,
     bundle_transfer,
@@ -212,6 +213,21 @@ def test_first_shot_source_has_the_expectation_of_the_plain_first_bounce(one_thr
     # the check can fail: the walls' direct light is over 10 standard errors above zero (measured:
     # at least 24 diffuse, 12 GGX), so an error of half of it (a lost factor 2, a lost lobe) shows
     assert np.all(sources.mean(axis=0) > 10.0 * stderr)
+
+
+def test_accumulated_frame_adds_the_emission_and_zeroes_non_finite_pixels():
+    # what iterate adds per iteration: frame + emission into the average and the batch; a
+    # pixel with any NaN or Inf channel is counted and added as zero, whole
+    rng = np.random.default_rng(2)
+    frame, emission = rng.random((5, 3)), rng.random((5, 3))
+    frame[1, 2], frame[3, 0] = np.nan, np.inf
+    expected = frame + emission
+    expected[[1, 3]] = 0.0
+    total, current = np.ones((5, 3)), np.zeros((5, 3))
+    assert accumulate_frame(frame, emission, total, current) == 2
+    np.testing.assert_array_equal(frame, expected)
+    np.testing.assert_array_equal(total, 1.0 + expected)
+    np.testing.assert_array_equal(current, expected)
 
 
 def test_first_shot_of_diffuse_patches_is_cached_and_equals_the_sum_over_its_samples():
