@@ -450,6 +450,22 @@ def gather_ray(eye, s, d_in):
 
 
 @jit_inline
+def locate_patch(bundle, tri, b1, b2, vertex, weight, row):
+    """The patch of the point with barycentrics ``(b1, b2)`` on triangle ``tri``; its lattice
+    cell's welded Gouraud vertices and the point's weights on them go to ``vertex[row]`` and
+    ``weight[row]``."""
+    local, c0, c1, c2, w0, w1, w2 = locate(bundle.tri_n[tri], b1, b2)
+    base = bundle.tri_vertex_offset[tri]
+    vertex[row, 0] = bundle.lattice_to_vertex[base + c0]
+    vertex[row, 1] = bundle.lattice_to_vertex[base + c1]
+    vertex[row, 2] = bundle.lattice_to_vertex[base + c2]
+    weight[row, 0] = w0
+    weight[row, 1] = w1
+    weight[row, 2] = w2
+    return bundle.tri_patch_offset[tri] + local
+
+
+@jit_inline
 def trace_gather_rays(bvh, bundle, eye, rows, d_in, packet, stack, seen, seen_side, seen_vertex, seen_weight):
     """The patch (``seen``, -1 for none), its side facing back (``seen_side``) and the hit's
     Gouraud corners and weights (``seen_vertex``, ``seen_weight``, rows per lane) that the
@@ -474,15 +490,7 @@ def trace_gather_rays(bvh, bundle, eye, rows, d_in, packet, stack, seen, seen_si
         if packet.best_t[lane] < 0.0 or slot < 0:
             continue
         tri = bvh.tri_index[slot]
-        local, c0, c1, c2, w0, w1, w2 = locate(bundle.tri_n[tri], packet.best_b1[lane], packet.best_b2[lane])
-        seen[lane] = bundle.tri_patch_offset[tri] + local
-        base = bundle.tri_vertex_offset[tri]
-        seen_vertex[lane, 0] = bundle.lattice_to_vertex[base + c0]
-        seen_vertex[lane, 1] = bundle.lattice_to_vertex[base + c1]
-        seen_vertex[lane, 2] = bundle.lattice_to_vertex[base + c2]
-        seen_weight[lane, 0] = w0
-        seen_weight[lane, 1] = w1
-        seen_weight[lane, 2] = w2
+        seen[lane] = locate_patch(bundle, tri, packet.best_b1[lane], packet.best_b2[lane], seen_vertex, seen_weight, lane)
         seen_side[lane] = side_towards(vec.row(bundle.tri_normal, tri), vec.neg(packet_direction(packet, lane)))
 
 
@@ -734,16 +742,8 @@ def _eye_sample(scene, bundle, pixel, k, eye_spp, s, seed, stack, patch, triangl
     sd = side_towards(n_g, w)
     if sd == 1 and scene.materials.twosided[mesh.material[tri]] == 0:
         return
-    local, c0, c1, c2, w0, w1, w2 = locate(bundle.tri_n[tri], b1, b2)
-    base = bundle.tri_vertex_offset[tri]
-    patch[s] = bundle.tri_patch_offset[tri] + local
+    patch[s] = locate_patch(bundle, tri, b1, b2, vertex, vertex_weight, s)
     side[s] = sd
-    vertex[s, 0] = bundle.lattice_to_vertex[base + c0]
-    vertex[s, 1] = bundle.lattice_to_vertex[base + c1]
-    vertex[s, 2] = bundle.lattice_to_vertex[base + c2]
-    vertex_weight[s, 0] = w0
-    vertex_weight[s, 1] = w1
-    vertex_weight[s, 2] = w2
     le = (0.0, 0.0, 0.0)
     if sd == 0:
         le = emitted(scene.emitters.radiance, mesh.emitter[tri], n_s, w)
