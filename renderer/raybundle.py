@@ -397,15 +397,18 @@ class RayBundleIteration:
         return own
 
     def _transfer(self) -> None:
-        """Steps 1-2: transfer the state along this iteration's lines; the vertex values the gather reads."""
+        """Step 1: transfer the state along this iteration's lines."""
         cast, escaped = bundle_transfer(self.kernel_scene.bvh, self.bundle, self.direction, self.lines,
                                         self.shift_x, self.shift_y, self.state, self.scratch, self.flux)
+        self.lines_cast += int(cast)
+        self.escaped_power += float(escaped)
+
+    def _vertex_values(self) -> None:
+        """Step 2: the Gouraud vertex values the gather reads (none for the flat ray gather)."""
         if self.gather == "patch":
             vertex_density(self.bundle, self.flux, self.density)
         elif self.gather == "ray":
             vertex_state(self.bundle, self.state, self.density)
-        self.lines_cast += int(cast)
-        self.escaped_power += float(escaped)
 
     def _advance(self) -> None:
         """Step 4: draw the next direction and reflect the received flux towards it."""
@@ -417,21 +420,22 @@ class RayBundleIteration:
         self.steps += 1
         _, self.shift_x, self.shift_y = iteration_direction(self.seed, self.steps, self.chains)
 
-    def step(self, into: bool = True) -> np.ndarray | None:
-        """Run one iteration and return its eye image [H, W, 3] (not added to the average).
-
-        The image is gathered at this iteration's ``eye_per_iteration`` hits per pixel.
-        ``into=False`` leaves it, without the emission seen directly, in ``_frame`` and
-        returns nothing (what :meth:`iterate` needs).
-        """
+    def _gathered_step(self) -> None:
+        """One iteration; its eye image, without the emission seen directly, is left in ``_frame``."""
         self._transfer()
+        self._vertex_values()
         blocks = self.eye_spp // self.eye_per_iteration
         first = (self.steps % blocks) * self.eye_per_iteration
         bundle_gather(self.kernel_scene, self.bundle, self.eye, self.eye_spp, first, self.eye_per_iteration, self.state,
                       self.density, self.direction, GATHERS[self.gather], self.emission_spp == 0, self._frame)
         self._advance()
-        if not into:
-            return None
+
+    def step(self) -> np.ndarray:
+        """Run one iteration and return its eye image [H, W, 3] (not added to the average).
+
+        The image is gathered at this iteration's ``eye_per_iteration`` hits per pixel.
+        """
+        self._gathered_step()
         return (self._frame + self.emission).reshape(self.height, self.width, 3)
 
     def step_terms(self) -> tuple[np.ndarray, ...]:
@@ -444,6 +448,7 @@ class RayBundleIteration:
         if self.n_channels != ALL_CHANNELS:
             raise ValueError("step_terms: build the iteration with incoming_terms=True")
         self._transfer()
+        self._vertex_values()
         n = len(self.eye.patch)
         out = tuple(np.empty((n, 3)) for _ in range(4))
         bundle_gather_terms(self.kernel_scene, self.bundle, self.eye, self.state, self.density, self.direction,
@@ -467,7 +472,7 @@ class RayBundleIteration:
         bad = 0
         total, current = self.total.reshape(-1, 3), self.batches.current.reshape(-1, 3)
         for _ in range(int(n)):
-            self.step(into=False)
+            self._gathered_step()
             # the frame with the emission, non-finite pixels zeroed, added to the average and the batch
             bad += int(accumulate_frame(self._frame, self.emission, total, current))
             self.batches.added()

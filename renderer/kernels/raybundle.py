@@ -544,10 +544,11 @@ def gather_sample(scene, eye, s, state, density, d_in, mode, seen, seen_side, se
                 i1 = _weighted(density, seen_vertex, seen_weight, seen_side, 3)
                 i2 = _weighted(density, seen_vertex, seen_weight, seen_side, 6)
     else:
-        incoming = vec.scale(_interpolate(eye, s, density, side, 0), 1.0 / cos_g)
+        vertex, weight = eye.vertex[s], eye.vertex_weight[s]
+        incoming = vec.scale(_weighted(density, vertex, weight, side, 0), 1.0 / cos_g)
         if terms:
-            i1 = vec.scale(_interpolate(eye, s, density, side, 3), 1.0 / cos_g)
-            i2 = vec.scale(_interpolate(eye, s, density, side, 6), 1.0 / cos_g)
+            i1 = vec.scale(_weighted(density, vertex, weight, side, 3), 1.0 / cos_g)
+            i2 = vec.scale(_weighted(density, vertex, weight, side, 6), 1.0 / cos_g)
     radiance = vec.add(source, vec.scale(vec.mul(f, incoming), TWO_PI * cos_s))
     if not terms:
         return radiance, vec.scale(f, cos_s), zero, zero
@@ -563,18 +564,6 @@ def _weighted(values, vertex, weight, side, first):
         w0 * values[v0, side, first] + w1 * values[v1, side, first] + w2 * values[v2, side, first],
         w0 * values[v0, side, first + 1] + w1 * values[v1, side, first + 1] + w2 * values[v2, side, first + 1],
         w0 * values[v0, side, first + 2] + w1 * values[v1, side, first + 2] + w2 * values[v2, side, first + 2],
-    )
-
-
-@jit_noalloc
-def _interpolate(eye, s, density, side, first):
-    """Gouraud value of channels ``first .. first + 2`` at eye sample ``s``."""
-    v0, v1, v2 = eye.vertex[s, 0], eye.vertex[s, 1], eye.vertex[s, 2]
-    w0, w1, w2 = eye.vertex_weight[s, 0], eye.vertex_weight[s, 1], eye.vertex_weight[s, 2]
-    return (
-        w0 * density[v0, side, first] + w1 * density[v1, side, first] + w2 * density[v2, side, first],
-        w0 * density[v0, side, first + 1] + w1 * density[v1, side, first + 1] + w2 * density[v2, side, first + 1],
-        w0 * density[v0, side, first + 2] + w1 * density[v1, side, first + 2] + w2 * density[v2, side, first + 2],
     )
 
 
