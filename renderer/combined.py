@@ -427,8 +427,8 @@ class CombinedRenderer:
         the three channels' squared differences over their noise sum past :data:`BIAS_CHI2`
         (chi-square, false alarm 0.001 where there is no bias): with a few pilot samples the
         clamped estimate is mostly noise, and on cornell-box, where the bias is small, it
-        gave BDPT the weight on 5% of the pixels and doubled the combined relMSE (0.0010
-        against 0.00073 gated, one seed, 30 s). It is an error no iteration
+        gave BDPT weight on 5% of the pixels and raised the combined relMSE from 0.00073
+        (gated) to 0.0010 (one seed, 30 s). It is an error no iteration
         removes, so it joins the iteration floor ``var_f``. The pilot's images are independent
         of the main run's, so weights that read them keep the sum unbiased with respect to the
         ray bundles' own limit.

@@ -160,3 +160,25 @@ def test_bad_options_are_refused(mixed):
         CombinedRenderer(mixed, cost_bdpt=-1.0)
     with pytest.raises(ValueError, match="exactly one"):
         render_combined(mixed)
+
+
+def test_bias_estimate_is_gated_where_the_difference_is_noise_and_kept_where_it_is_not():
+    # _bundle_bias_squared compares the ray bundles' pilot image with BDPT's pilot batches,
+    # pooled; without bias the chi-square gate (false alarm 0.001 per pixel) must zero it,
+    # with a bias far above the pooled noise it must keep it everywhere at about its square.
+    # Pooled neighbourhoods (5 x 5 pixels) overlap, so the flags come in clumps of about 25
+    # pixels: 4096 pixels hold about 160 independent clumps, and 10% flagged needs 16 of them,
+    # Binomial(160, 0.001) >= 16, probability below 1e-20. The biased case's smallest
+    # statistic, at 6 standard errors of each channel's difference against it, is about 90.
+    kernel_scene = prepare_scene(furnace(albedo=0.5, width=64, height=64))[0]
+    engine = CombinedRenderer(kernel_scene, **SMALL)
+    rng = np.random.default_rng(17)
+    truth = np.ones((64, 64, 3))
+    batches = truth + 0.2 * rng.standard_normal((8, 64, 64, 3))
+    mask = engine._pilot_mask()
+    variance = np.full((64, 64), 1e-6)
+    unbiased = engine._bundle_bias_squared(truth, batches, mask, variance)
+    assert (unbiased > 0).mean() < 0.1, (unbiased > 0).mean()
+    biased = engine._bundle_bias_squared(1.3 * truth, batches, mask, variance)
+    assert np.all(biased > 0)
+    assert abs(biased.mean() - 0.09) < 0.01, biased.mean()
