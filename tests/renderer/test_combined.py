@@ -160,6 +160,15 @@ def test_bad_options_are_refused(mixed):
         CombinedRenderer(mixed, cost_bdpt=-1.0)
     with pytest.raises(ValueError, match="exactly one"):
         render_combined(mixed)
+    for chains in (0, 4, True):
+        with pytest.raises(ValueError, match="chains"):
+            CombinedRenderer(mixed, chains=chains)
+
+
+def test_the_chain_count_reaches_the_ray_bundle_chain(diffuse_furnace):
+    engine = CombinedRenderer(diffuse_furnace, chains=2, **SMALL)
+    engine.run_pilot()
+    assert engine.bundles.chains == 2
 
 
 def test_bias_estimate_is_gated_where_the_difference_is_noise_and_kept_where_it_is_not():
