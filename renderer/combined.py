@@ -44,6 +44,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import stats
 
 from misseries.allocation.pixels import PixelVarianceModel, solve_pixels
 from renderer.adapters.raybundle import seed_weights
@@ -58,11 +59,10 @@ from renderer.scene.model import BLEND, CONDUCTOR
 WEIGHTINGS = ("prefix", "seed")
 OBJECTIVES = ("relative", "absolute")
 SPLAT_BLOCKS = 8
-EYE_SPP = DEFAULT_EYE_SPP  # fixed eye samples per pixel of the ray-bundle chain, as the ray-bundle technique's
 _PILOT_STREAM, _MAIN_STREAM, _BUNDLE_STREAM = 0x51, 0xA7, 0x3D
 _PILOT_BURN_IN = 2  # iterations before the pilot's batch means: the first ones lack the longer paths
 ROUND_STEP = 0.25  # a timed render advances by quarter rounds, so that its last step overshoots little
-BIAS_CHI2 = 16.27  # chi-square (3 channels) a pixel's bias estimate must pass: P = 0.001 where there is none
+BIAS_CHI2 = float(stats.chi2.isf(0.001, 3))  # 16.27: what a pixel's bias statistic (3 channels) must pass; P = 0.001 without bias
 BUNDLE_GAP = 4  # iterations dropped between pilot and main run, so the main images forget the pilot's
 
 
@@ -262,7 +262,7 @@ class CombinedRenderer:
 
     def __init__(self, kernel_scene: KernelScene, seed: int = 0, weights: str = "prefix",
                  objective: str = "relative", pilot_spp: int = 8, pilot_iterations: int = 64, min_spp: int | None = None,
-                 bdpt_heuristic: str = "power", patches: int = 25_000, lines: int | None = None, eye_spp: int = EYE_SPP,
+                 bdpt_heuristic: str = "power", patches: int = 25_000, lines: int | None = None, eye_spp: int = DEFAULT_EYE_SPP,
                  burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 8, cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,

@@ -47,6 +47,7 @@ from renderer.kernels.raybundle import (
     vertex_density,
     vertex_state,
 )
+from renderer.kernels import vec
 from renderer.kernels.rng import uniform_array
 from renderer.patches import Patches, subdivide
 
@@ -69,15 +70,6 @@ def _positive_int(name: str, value) -> int:
     return int(value)
 
 
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _unit(a):
-    norm = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-    return (a[0] / norm, a[1] / norm, a[2] / norm)
-
-
 def iteration_direction(seed: int, iteration: int, chains: int = 1) -> tuple[np.ndarray, float, float]:
     """Global direction and grid shift of step ``iteration`` when ``chains`` chains take turns.
 
@@ -95,11 +87,11 @@ def iteration_direction(seed: int, iteration: int, chains: int = 1) -> tuple[np.
     d = (r * math.cos(phi), r * math.sin(phi), z)
     if axis > 0:
         # a uniform angle on the great circle orthogonal to d: the second axis; the third is their cross product
-        e1 = _unit(_cross(d, (1.0, 0.0, 0.0) if abs(d[0]) < 0.9 else (0.0, 1.0, 0.0)))
-        e2 = _cross(d, e1)
+        e1 = vec.normalize(vec.cross(d, (1.0, 0.0, 0.0) if abs(d[0]) < 0.9 else (0.0, 1.0, 0.0)))
+        e2 = vec.cross(d, e1)
         c, s = math.cos(2.0 * math.pi * u[4]), math.sin(2.0 * math.pi * u[4])
         second = tuple(c * a + s * b for a, b in zip(e1, e2))
-        d = second if axis == 1 else _cross(d, second)
+        d = second if axis == 1 else vec.cross(d, second)
     d = np.array(d)
     shift = uniform_array(np.uint64(seed), np.uint64(_DIRECTION_STREAM), np.uint64(iteration), 4)
     return d, float(shift[2]), float(shift[3])
