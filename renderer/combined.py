@@ -50,7 +50,7 @@ from misseries.allocation.pixels import PixelVarianceModel, solve_pixels
 from renderer.adapters.raybundle import seed_weights
 from renderer.bdpt import HEURISTICS
 from renderer.compare import RELMSE_EPSILON
-from renderer.kernels.combined import KINDS, SEED, SMOOTH, SPECULAR, combined_pass
+from renderer.kernels.combined import EMISSION, KINDS, SEED, SMOOTH, SPECULAR, combined_pass
 from renderer.kernels.data import KernelScene
 from renderer.kernels.rng import mix64
 from renderer.raybundle import DEFAULT_EYE_SPP, DEFAULT_FIRST_SHOT_EYE, BatchMeans, RayBundleIteration
@@ -62,7 +62,7 @@ SPLAT_BLOCKS = 8
 _PILOT_STREAM, _MAIN_STREAM, _BUNDLE_STREAM = 0x51, 0xA7, 0x3D
 _PILOT_BURN_IN = 2  # iterations before the pilot's batch means: the first ones lack the longer paths
 ROUND_STEP = 0.25  # a timed render advances by quarter rounds, so that its last step overshoots little
-BIAS_CHI2 = float(stats.chi2.isf(0.001, 3))  # 16.27: what a pixel's bias statistic (3 channels) must pass; P = 0.001 without bias
+BIAS_P = 0.001  # false-alarm probability of the ray-bundle bias test per pixel, where there is no bias
 BUNDLE_GAP = 4  # iterations dropped between pilot and main run, so the main images forget the pilot's
 
 
@@ -359,7 +359,7 @@ class CombinedRenderer:
         setup_seconds = time.perf_counter() - start
         start = time.perf_counter()
         mask = self._pilot_mask()
-        smooth, specular = [], []
+        smooth, specular, emission = [], [], []
         batches = self.pilot_spp
         for batch in range(self.pilot_spp):
             if batch >= batches:
@@ -370,18 +370,21 @@ class CombinedRenderer:
             images.counts[:] = mask.ravel()
             smooth.append(images.image(SMOOTH))
             specular.append(images.image(SPECULAR))
+            emission.append(images.image(EMISSION))
             if batch == 0 and share is not None:
                 batches = min(self.pilot_spp, max(2, int(share / (time.perf_counter() - start))))
         bdpt_seconds = time.perf_counter() - start
         pixel_samples = len(smooth) * int(mask.sum())
         measuring = len(smooth) - len(smooth) // 2 if self.reuse_pilot and len(smooth) >= 3 else len(smooth)
-        reused = [a + b for a, b in zip(smooth[measuring:], specular[measuring:])]
+        # what the main run's BDPT part holds: the emission seen directly only for the seed weights
+        reused = [a + b + (c if self.weights == "seed" else 0.0)
+                  for a, b, c in zip(smooth[measuring:], specular[measuring:], emission[measuring:])]
         reused_image = np.mean(reused, axis=0) if reused else np.zeros((self.height, self.width, 3))
         smooth, specular = np.array(smooth[:measuring]), np.array(specular[:measuring])
         var_bdpt = masked_pool(smooth.mean(axis=3).var(axis=0, ddof=1), mask, self.pool_bdpt)
         var_both = masked_pool((smooth + specular).mean(axis=3).var(axis=0, ddof=1), mask, self.pool_bdpt)
         mean = np.stack([masked_pool(c, mask, self.pool_bdpt) for c in (smooth + specular).mean(axis=0).transpose(2, 0, 1)],
-                        axis=2)
+                        axis=2) + np.mean(emission[:measuring], axis=0)
         chain = self.bundles
         started = time.perf_counter()
         chain.run_burn_in()
@@ -398,8 +401,8 @@ class CombinedRenderer:
         iteration_seconds = (time.perf_counter() - timed) / (iterations - 1)
         var_bundles = box_filter(chain.variance().mean(axis=2) * iterations, self.pool_bundles)
         var_bundles = np.maximum(var_bundles, self.bundle_floor * mean.mean(axis=2) ** 2)
-        var_fixed = self._fixed_variance(chain) + self._bundle_bias_squared(chain.image, smooth, mask,
-                                                                            var_bundles / iterations)
+        var_fixed = self._fixed_variance(chain) + self._bundle_bias_squared(
+            chain.image - self._bundle_emission(), smooth, mask, var_bundles / iterations, chain.batches.n_batches)
         # every chain burnt in, and BUNDLE_GAP more iterations of each between pilot and main run
         gap = max(BUNDLE_GAP * chain.chains, self.bundle_options["burn_in"] * chain.chains - chain.steps)
         for _ in range(gap):
@@ -411,47 +414,67 @@ class CombinedRenderer:
         return self.pilot
 
     def _fixed_variance(self, chain: RayBundleIteration) -> np.ndarray:
-        """Variance of the part of each ray-bundle pixel that no iteration changes, [H, W].
+        """Variance of the weighted part of each ray-bundle pixel that no iteration changes, [H, W].
 
-        Every iteration's image holds the same emission seen directly and first-shot direct
-        light of the pixel's fixed eye samples, drawn once
-        (:meth:`renderer.raybundle.RayBundleIteration.fixed_variance`), which the batch
-        means cannot see. It is pooled over the ``pool_bdpt`` neighbourhood *without* the pixel
-        itself, so that no pixel's weight depends on its own eye samples.
+        Every iteration's image holds the same first-shot direct light of the pixel's fixed
+        eye samples, drawn once (:meth:`renderer.raybundle.RayBundleIteration.fixed_variance`),
+        which the batch means cannot see. It is pooled over the ``pool_bdpt`` neighbourhood
+        *without* the pixel itself, so that no pixel's weight depends on its own eye samples.
+        The emission seen directly is not weighted (:meth:`_bundle_emission`), so its variance
+        is left out (the seed weighting weights the eye samples' own, which stays in).
         """
-        own = chain.fixed_variance(terms=self.weights == "seed")
+        own = chain.fixed_variance(terms=self.weights == "seed", emission=False)
         return np.maximum(leave_one_out_pool(own, max(1, self.pool_bdpt)), 0.0)  # sums' rounding can dip below 0
 
+    def _bundle_emission(self) -> np.ndarray:
+        """The ray bundles' emission seen directly [H, W, 3]: the part of their image the prefix weights leave whole.
+
+        Paths of one segment (the camera sees an emitter) form their own term of the series:
+        the chain renders it once, from :data:`renderer.raybundle.DEFAULT_EMISSION_SPP`
+        stratified camera samples per pixel, which beats BDPT's few random ones wherever the
+        combination gives BDPT fewer samples. The term's weight is 1 for the ray bundles.
+        Pooled with the rest, a lamp's edge pixels had handed their large variance to the
+        dark pixels beside them, which then went to BDPT (on cornell-box the pooled figure
+        was 6 in relMSE units, against an error of 1e-4).
+        """
+        return self.bundles.emission.reshape(self.height, self.width, 3)
+
     def _bundle_bias_squared(self, bundles: np.ndarray, bdpt_batches: np.ndarray, mask: np.ndarray,
-                             bundles_variance: np.ndarray) -> np.ndarray:
+                             bundles_variance: np.ndarray, bundle_batches: int) -> np.ndarray:
         """Squared bias of the ray-bundle image against BDPT's smooth class, pooled over ``pool_bundles`` pixels, [H, W].
 
         Ray bundles converge to their patch-discretized answer: on glossy surfaces that can be
         far from the true image, and no batch mean sees it. BDPT's pilot image of the smooth
-        class (what ray bundles estimate) is unbiased, so ``(pool(R) - pool(S))^2`` minus the two pooled means' variances estimates the squared
-        bias per channel (clamped at 0; mean over the channels). A pixel keeps it only where
-        the three channels' squared differences over their noise sum past :data:`BIAS_CHI2`
-        (chi-square, false alarm 0.001 where there is no bias): with a few pilot samples the
-        clamped estimate is mostly noise, and on cornell-box, where the bias is small, it
-        gave BDPT weight on 5% of the pixels and raised the combined relMSE from 0.00073
-        (gated) to 0.0010 (one seed, 30 s). It is an error no iteration
-        removes, so it joins the iteration floor ``var_f``. The pilot's images are independent
-        of the main run's, so weights that read them keep the sum unbiased with respect to the
-        ray bundles' own limit.
+        class (what ray bundles estimate) is unbiased, so ``(pool(R) - pool(S))^2`` minus the
+        two pooled means' variances estimates the squared bias per channel (clamped at 0; mean
+        over the channels). It is an error no iteration removes, so it joins the iteration
+        floor ``var_f``. A pixel keeps it only where the channel mean of the difference passes
+        a two-sided t-test at 0.001 (:data:`BIAS_P`), with Welch-Satterthwaite degrees of
+        freedom: the chain's variance comes from a few batch means, and the three channels
+        share their error. (A chi-square on the three channels as if independent, the earlier
+        gate, let pure noise through on about 5% of the pixels; on cornell-box it sent blotches
+        of the ceiling to BDPT.) With a few pilot samples the clamped estimate alone is mostly
+        noise: ungated, it raised the combined relMSE on cornell-box from 0.00073 to 0.0010.
+        The pilot's images are independent of the main run's, so weights that read them keep
+        the sum unbiased with respect to the ray bundles' own limit.
         """
         radius = self.pool_bundles
         batches = bdpt_batches.shape[0]
-        pixels = box_filter(mask.astype(np.float64), radius) * (2 * radius + 1) ** 2
+        pixels = np.maximum(box_filter(mask.astype(np.float64), radius) * (2 * radius + 1) ** 2, 1.0)
         per_sample = bdpt_batches.var(axis=0, ddof=1)
-        squared = np.zeros((self.height, self.width))
-        statistic = np.zeros((self.height, self.width))
-        for c in range(3):
-            difference = (masked_pool(bundles[..., c], mask, radius)
-                          - masked_pool(bdpt_batches[..., c].mean(axis=0), mask, radius))
-            noise = masked_pool(per_sample[..., c], mask, radius) / (batches * np.maximum(pixels, 1.0)) + bundles_variance
-            squared += np.maximum(difference * difference - noise, 0.0) / 3.0
-            statistic += difference * difference / np.maximum(noise, np.finfo(float).tiny)
-        return np.where(statistic > BIAS_CHI2, squared, 0.0)
+        difference = np.stack([masked_pool(bundles[..., c], mask, radius)
+                               - masked_pool(bdpt_batches[..., c].mean(axis=0), mask, radius) for c in range(3)], axis=2)
+        bdpt_noise = np.stack([masked_pool(per_sample[..., c], mask, radius) for c in range(3)], axis=2) / (
+            batches * pixels[..., None])
+        noise = bdpt_noise + bundles_variance[..., None]
+        squared = np.maximum(difference * difference - noise, 0.0).mean(axis=2)
+        # the channel mean's variance, at most that of one channel: the channels' errors go together
+        mean_noise, bdpt_part = noise.mean(axis=2), bdpt_noise.mean(axis=2)
+        tiny = np.finfo(float).tiny
+        dof = mean_noise**2 / np.maximum(bdpt_part**2 / np.maximum(pixels * (batches - 1), 1.0)
+                                         + bundles_variance**2 / max(bundle_batches - 1, 1), tiny)
+        statistic = np.abs(difference.mean(axis=2)) / np.sqrt(np.maximum(mean_noise, tiny))
+        return np.where(statistic > stats.t.isf(0.5 * BIAS_P, np.maximum(dof, 1.0)), squared, 0.0)
 
     # -- 2. allocation --------------------------------------------------------------------
 
@@ -552,13 +575,15 @@ class CombinedRenderer:
         ``bdpt`` and ``raybundle`` are the main run's own images; the weighted ones and
         ``combined`` hold the pilot's BDPT image too, at the share :meth:`pilot_share_of` gives.
         """
-        bdpt = self.bdpt.image(SMOOTH) + self.bdpt.image(SPECULAR)
+        bdpt = self.bdpt.image(SMOOTH) + self.bdpt.image(SPECULAR) + self.bdpt.image(EMISSION)
         iterations = max(self.bundle_iterations, 1)
         bundles = self.bundle_total / iterations
+        emission = np.zeros_like(bundles)
         if self.weights == "prefix":
             w = self.weight_bdpt()
+            emission = self._bundle_emission()
             bdpt_weighted = self.bdpt.image(SPECULAR) + w[..., None] * self.bdpt.image(SMOOTH)
-            bundles_weighted = (1.0 - w[..., None]) * bundles
+            bundles_weighted = (1.0 - w[..., None]) * (bundles - emission)
             weight_bdpt, weight_bundles = w, 1.0 - w
         else:
             bdpt_weighted = self.bdpt.image(SEED)
@@ -567,7 +592,7 @@ class CombinedRenderer:
             weight_bundles = self.bundle_weight / iterations if self.bundle_iterations else np.zeros_like(weight_bdpt)
         beta = self.pilot_share_of()
         bdpt_weighted = beta[..., None] * self.pilot.reused_image + (1.0 - beta[..., None]) * bdpt_weighted
-        bundles_weighted = (1.0 - beta[..., None]) * bundles_weighted
+        bundles_weighted = (1.0 - beta[..., None]) * bundles_weighted + emission
         weight_bdpt, weight_bundles = beta + (1.0 - beta) * weight_bdpt, (1.0 - beta) * weight_bundles
         combined = bdpt_weighted + bundles_weighted
         return dict(bdpt=bdpt, bdpt_weighted=bdpt_weighted, raybundle=bundles, raybundle_weighted=bundles_weighted,
@@ -636,6 +661,8 @@ class CombinedRenderer:
             pilot = self.pilot
             reused = self._pooled_bdpt(pilot.specular_batches + pilot.smooth_batches) / pilot.reused_samples
             variance = (1.0 - beta) ** 2 * variance + beta**2 * reused
+        if self.weights == "prefix":  # the emission seen directly, the ray bundles' alone
+            variance = variance + self.bundles.emission_variance.reshape(self.height, self.width, 3)
         return variance
 
     @property

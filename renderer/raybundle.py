@@ -370,13 +370,15 @@ class RayBundleIteration:
         """Variance of each pixel of :attr:`image` from batch means (see :class:`BatchMeans`)."""
         return self.batches.variance_of_mean()
 
-    def fixed_variance(self, terms: bool = False) -> np.ndarray:
+    def fixed_variance(self, terms: bool = False, emission: bool = True) -> np.ndarray:
         """Variance [H, W] (mean over RGB) of the part of each pixel that no iteration changes.
 
         Every image holds the same first-shot direct light of the pixel's fixed eye samples
         and the same emission seen directly (:attr:`emission`, or the eye samples' own for
         :meth:`step_terms`, ``terms=True``, and when ``emission_spp`` is 0): drawn once, so
         the batch means cannot see their error. Their spread over their count gives it.
+        ``emission=False`` leaves out the variance of the separate emission image
+        (:attr:`emission_variance`), for a caller that estimates it apart.
         """
         spp, shape = self.eye_spp, (self.height, self.width)
         eye_emission = terms or self.emission_spp == 0
@@ -384,7 +386,7 @@ class RayBundleIteration:
         own = np.zeros(shape)
         if spp > 1:
             own = fixed.mean(axis=1).reshape(*shape, spp).var(axis=2, ddof=1) / spp
-        if not eye_emission:
+        if emission and not eye_emission:
             own = own + self.emission_variance.mean(axis=1).reshape(shape)
         return own
 

@@ -4,7 +4,9 @@ The strategies are BDPT's own (:mod:`renderer.kernels.bdpt`: the same walks, con
 MIS weights); this kernel differs in what it records of each weighted strategy estimate
 ``c = w_st * value`` of a path ``z``:
 
-* **class**: *specular* when an interior vertex of ``z`` went on through an ideal-mirror
+* **class**: *emission* for a path of one segment (an emitter seen directly, ``s + t = 2``),
+  which the combined renderer takes from the ray bundles' stratified emission image alone;
+  *specular* when an interior vertex of ``z`` went on through an ideal-mirror
   lobe (a camera walk vertex ``1 .. t-2`` or a light walk vertex ``1 .. s-2`` with
   ``delta = 1``), else *smooth*. Ray bundles draw global directions, so their density of a
   specular path is zero (docs/raybundle.md): the combined renderer gives those to BDPT alone
@@ -20,8 +22,8 @@ MIS weights); this kernel differs in what it records of each weighted strategy e
 Pixel ``p`` takes samples ``start[p] .. start[p] + count[p] - 1`` (keys of ``(seed, p, s)``),
 so counts may differ per pixel. Camera-side estimates land in ``camera[kind]`` of their pixel,
 splats in ``block_splats[b, kind]`` of their block (fixed order, thread-count independent),
-with ``kind`` in :data:`SMOOTH`, :data:`SPECULAR`, :data:`SEED` (the seed-weighted estimate of
-both classes). ``seed_weight[p] += (w_1 mean(c), mean(c))`` of the camera-side estimates gives the
+with ``kind`` in :data:`SMOOTH`, :data:`SPECULAR`, :data:`EMISSION`, :data:`SEED` (the seed-weighted
+estimate of all three classes). ``seed_weight[p] += (w_1 mean(c), mean(c))`` of the camera-side estimates gives the
 contribution-weighted mean seed weight per pixel. Non-finite estimates are dropped and counted.
 """
 
@@ -43,8 +45,8 @@ from .data import KernelScene
 from .jit import jit, parallel_jit
 from .rng import mix64, sample_key
 
-SMOOTH, SPECULAR, SEED = 0, 1, 2
-KINDS = 3
+SMOOTH, SPECULAR, SEED, EMISSION = 0, 1, 2, 3
+KINDS = 4
 _TWO_PI = 2.0 * math.pi
 
 
@@ -136,7 +138,7 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
                 dropped += 1
                 continue
             specular = (t >= 3 and mirror_cam[t - 2]) or (s >= 3 and mirror_light[s - 2])
-            kind = SPECULAR if specular else SMOOTH
+            kind = EMISSION if depth == 1 else (SPECULAR if specular else SMOOTH)
             density = walk_density(cam, t - 2) * end_density * walk_density(light, s - 2)
             m = rgb_mean(estimate)
             s_bdpt = m * m * density

@@ -17,7 +17,7 @@ from scipy import stats
 from renderer.bdpt import BDPT
 from renderer.combined import BDPTImages, CombinedRenderer, box_filter, precisions, prefix_weight, render_combined
 from renderer.film import Film
-from renderer.kernels.combined import SEED, SMOOTH, SPECULAR
+from renderer.kernels.combined import EMISSION, SEED, SMOOTH, SPECULAR
 from renderer.kernels.data import prepare_scene
 from renderer.render import render
 from tests.conftest import long_scale
@@ -53,13 +53,14 @@ def diffuse_furnace():
 
 
 def test_the_classes_add_up_to_bdpt_sample_for_sample(mixed):
-    """Same keys, same strategies: smooth + specular is BDPT's image, and the mirror class is not empty."""
+    """Same keys, same strategies: the three classes add up to BDPT's image, and the mirror class is not empty."""
     images = BDPTImages(mixed)
     pixels = 36
     images.add(3, np.full(pixels, 2, dtype=np.int64))
     film = Film(6, 6)
     BDPT(mixed).render_pass(film, 3, 0, 2)
-    np.testing.assert_allclose(images.image(SMOOTH) + images.image(SPECULAR), film.mean(), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(images.image(SMOOTH) + images.image(SPECULAR) + images.image(EMISSION), film.mean(),
+                               rtol=1e-10, atol=1e-12)
     assert images.image(SPECULAR).mean() > 0.05 * film.mean().mean()
 
 
@@ -68,6 +69,21 @@ def test_a_scene_without_mirrors_has_no_specular_class(diffuse_furnace):
     images.add(0, np.full(36, 2, dtype=np.int64))
     assert np.all(images.image(SPECULAR) == 0.0)
     assert np.all(images.image(SMOOTH) > 0.0)
+
+
+def test_the_emission_class_is_the_emitter_seen_directly(diffuse_furnace):
+    """In the furnace every camera ray meets an emitting wall (Le = 1): the one-segment class averages to 1.
+
+    Its two strategies (the camera ray hits the wall, or a light sample is splatted) are
+    MIS-weighted, so a pixel's value is random; 36 pixels x 64 samples, each estimate within
+    [0, 1 / (camera-side MIS weight)], give a standard error near 0.01: 8 of them is far past a
+    false failure of 1e-6 (Chebyshev: 1 / 64).
+    """
+    images = BDPTImages(diffuse_furnace)
+    images.add(5, np.full(36, 64, dtype=np.int64))
+    emission = images.image(EMISSION)
+    assert abs(emission.mean() - 1.0) < 0.08, emission.mean()
+    assert images.image(SMOOTH).mean() > 0.5  # the longer paths stay in the smooth class
 
 
 def test_per_pixel_counts_continue_the_sample_indices(diffuse_furnace):
@@ -118,7 +134,8 @@ def test_weighted_parts_add_up_and_weights_are_shares(mixed):
 def test_seed_weights_with_no_ray_bundles_give_bdpt_everything(mixed):
     images = BDPTImages(mixed)
     images.add(1, np.full(36, 2, dtype=np.int64), seed_counts=np.full(36, 2.0), bundle_count=0.0)
-    np.testing.assert_allclose(images.image(SEED), images.image(SMOOTH) + images.image(SPECULAR), rtol=1e-12)
+    np.testing.assert_allclose(images.image(SEED), images.image(SMOOTH) + images.image(SPECULAR) + images.image(EMISSION),
+                               rtol=1e-12)
     np.testing.assert_allclose(images.seed_weight_image(), 1.0)
 
 
@@ -171,14 +188,30 @@ def test_the_chain_count_reaches_the_ray_bundle_chain(diffuse_furnace):
     assert engine.bundles.chains == 2
 
 
+def test_bias_gate_holds_its_false_alarms_when_the_channels_share_their_noise():
+    # Rendering noise is mostly the same in the three channels. The gate tests their mean, so
+    # it stays at its 0.001 per pixel: 16,384 pixels hold about 650 clumps of 25 (5 x 5 pools),
+    # so 2% flagged needs about 13 of them; even at twice the nominal rate (Poisson(1.3)) that
+    # has probability below 1e-8. The earlier chi-square on the channels as if independent
+    # flagged 2.7-3.1% on seeds 0-4 of this set-up (about 2% per pool, P(|z| > 2.33)).
+    kernel_scene = prepare_scene(furnace(albedo=0.5, width=128, height=128))[0]
+    engine = CombinedRenderer(kernel_scene, **SMALL)
+    rng = np.random.default_rng(17)
+    truth = np.ones((128, 128, 3))
+    batches = truth + 0.2 * rng.standard_normal((8, 128, 128, 1)) * np.ones(3)
+    flagged = engine._bundle_bias_squared(truth, batches, engine._pilot_mask(), np.full((128, 128), 1e-6), 8) > 0
+    assert flagged.mean() < 0.02, flagged.mean()
+
+
 def test_bias_estimate_is_gated_where_the_difference_is_noise_and_kept_where_it_is_not():
     # _bundle_bias_squared compares the ray bundles' pilot image with BDPT's pilot batches,
-    # pooled; without bias the chi-square gate (false alarm 0.001 per pixel) must zero it,
+    # pooled; without bias the t-test gate (false alarm 0.001 per pixel) must zero it,
     # with a bias far above the pooled noise it must keep it everywhere at about its square.
     # Pooled neighbourhoods (5 x 5 pixels) overlap, so the flags come in clumps of about 25
     # pixels: 4096 pixels hold about 160 independent clumps, and 10% flagged needs 16 of them,
-    # Binomial(160, 0.001) >= 16, probability below 1e-20. The biased case's smallest
-    # statistic, at 6 standard errors of each channel's difference against it, is about 90.
+    # Binomial(160, 0.001) >= 16, probability below 1e-20. In the biased case each pooled
+    # difference is 0.3 against a standard error of about 0.024, 12 of them, where the t-test
+    # asks for about 3.4.
     kernel_scene = prepare_scene(furnace(albedo=0.5, width=64, height=64))[0]
     engine = CombinedRenderer(kernel_scene, **SMALL)
     rng = np.random.default_rng(17)
@@ -186,8 +219,10 @@ def test_bias_estimate_is_gated_where_the_difference_is_noise_and_kept_where_it_
     batches = truth + 0.2 * rng.standard_normal((8, 64, 64, 3))
     mask = engine._pilot_mask()
     variance = np.full((64, 64), 1e-6)
-    unbiased = engine._bundle_bias_squared(truth, batches, mask, variance)
+    unbiased = engine._bundle_bias_squared(truth, batches, mask, variance, 8)
     assert (unbiased > 0).mean() < 0.1, (unbiased > 0).mean()
-    biased = engine._bundle_bias_squared(1.3 * truth, batches, mask, variance)
-    assert np.all(biased > 0)
+    biased = engine._bundle_bias_squared(1.3 * truth, batches, mask, variance, 8)
+    # every pixel but the last corner, whose pool holds a single pilot pixel: 7 degrees of
+    # freedom there ask for 5.4 standard errors, and 0.3 is 4.2 of them
+    assert np.all(np.delete(biased.ravel(), -1) > 0) and biased[-1, -1] == 0
     assert abs(biased.mean() - 0.09) < 0.01, biased.mean()
