@@ -44,7 +44,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
+from scipy import ndimage, stats
 
 from misseries.allocation.pixels import PixelVarianceModel, solve_pixels
 from renderer.adapters.raybundle import seed_weights
@@ -70,18 +70,26 @@ def _stream(seed: int, stream: int) -> int:
     return int(mix64(np.uint64(seed) ^ np.uint64(stream)) >> np.uint64(1))
 
 
+def _window_sum(image: np.ndarray, radius: int, mode: str) -> np.ndarray:
+    """Sum over the ``(2 radius + 1)^2`` square around each pixel (``mode``: what lies outside, as in scipy.ndimage).
+
+    Summed directly, row pass then column pass: a summed-area table subtracts running totals,
+    and next to a firefly (a pilot variance 1e10 times its neighbours') the difference lost
+    every digit. The pooled variances of dark pixels then came out negative, and one of
+    them made a pilot share of -3e8 on cornell-caustic.
+    """
+    ones = np.ones(2 * int(radius) + 1)
+    rows = ndimage.correlate1d(np.asarray(image, dtype=np.float64), ones, axis=0, mode=mode, cval=0.0)
+    return ndimage.correlate1d(rows, ones, axis=1, mode=mode, cval=0.0)
+
+
 def box_filter(image: np.ndarray, radius: int) -> np.ndarray:
     """Mean over the ``(2 radius + 1)^2`` square around each pixel of a [H, W] image (edges replicated).
 
     Pilot variances are heavy-tailed per pixel (a pixel whose pilot missed a rare bright
     path reports a tiny variance); pooling them over a neighbourhood steadies them.
     """
-    size = 2 * int(radius) + 1
-    padded = np.pad(np.asarray(image, dtype=np.float64), radius, mode="edge")
-    summed = np.cumsum(np.cumsum(np.pad(padded, ((1, 0), (1, 0))), axis=0), axis=1)
-    h, w = image.shape
-    window = summed[size:size + h, size:size + w] - summed[:h, size:size + w] - summed[size:size + h, :w] + summed[:h, :w]
-    return window / (size * size)
+    return _window_sum(image, radius, "nearest") / (2 * int(radius) + 1) ** 2
 
 
 def masked_pool(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
@@ -138,16 +146,9 @@ def leave_one_out_pool(image: np.ndarray, radius: int) -> np.ndarray:
 
     A pixel's weight then does not depend on its own values (pixels outside the image do not count).
     """
-    size = 2 * int(radius) + 1
-    h, w = image.shape
-
-    def window_sum(a):
-        summed = np.cumsum(np.cumsum(np.pad(np.pad(a, radius), ((1, 0), (1, 0))), axis=0), axis=1)
-        return summed[size:size + h, size:size + w] - summed[:h, size:size + w] - summed[size:size + h, :w] + summed[:h, :w]
-
     image = np.asarray(image, dtype=np.float64)
-    count = window_sum(np.ones_like(image)) - 1.0
-    return (window_sum(image) - image) / np.maximum(count, 1.0)
+    count = _window_sum(np.ones_like(image), radius, "constant") - 1.0
+    return (_window_sum(image, radius, "constant") - image) / np.maximum(count, 1.0)
 
 
 class BDPTImages:

@@ -15,7 +15,7 @@ import pytest
 from scipy import stats
 
 from renderer.bdpt import BDPT
-from renderer.combined import BDPTImages, CombinedRenderer, box_filter, precisions, prefix_weight, render_combined
+from renderer.combined import BDPTImages, CombinedRenderer, box_filter, leave_one_out_pool, precisions, prefix_weight, render_combined
 from renderer.film import Film
 from renderer.kernels.combined import EMISSION, SEED, SMOOTH, SPECULAR
 from renderer.kernels.data import prepare_scene
@@ -154,6 +154,15 @@ def test_box_filter_is_the_neighbourhood_mean():
     out = box_filter(image, 1)
     assert out[1, 1] == pytest.approx(image[0:3, 0:3].mean())
     assert out[0, 0] == pytest.approx(np.pad(image, 1, mode="edge")[0:3, 0:3].mean())
+
+
+def test_pooling_beside_a_firefly_stays_exact():
+    """A variance 1e12 times its neighbours' must not eat their digits (a summed-area table did)."""
+    image = np.full((64, 64), 1e-3)
+    image[5, 5] = 1e9
+    far = box_filter(image, 3)[40:, 40:]
+    np.testing.assert_allclose(far, 1e-3, rtol=1e-12)
+    assert np.all(leave_one_out_pool(image, 3)[40:, 40:] == pytest.approx(1e-3, rel=1e-12))
 
 
 def test_the_render_loop_runs_it_and_the_film_holds_the_combined_image(mixed):
