@@ -75,8 +75,8 @@ def _window_sum(image: np.ndarray, radius: int, mode: str) -> np.ndarray:
 
     Summed directly, row pass then column pass: a summed-area table subtracts running totals,
     and next to a firefly (a pilot variance 1e10 times its neighbours') the difference lost
-    every digit. The pooled variances of dark pixels then came out negative, and one of
-    them made a pilot share of -3e8 on cornell-caustic.
+    every digit. The pooled variances of dark pixels then came out negative, and on
+    cornell-caustic (seed 1, 30 s) BDPT's weights reached -3.3 and 32.7 (in another run -3e8).
     """
     ones = np.ones(2 * int(radius) + 1)
     rows = ndimage.correlate1d(np.asarray(image, dtype=np.float64), ones, axis=0, mode=mode, cval=0.0)
