@@ -21,9 +21,10 @@ The seed's section 7, in four steps:
    has its specular class, else 0).
 4. **Weighted sum**, by ``weights``:
 
-   * ``"prefix"`` (default): eq. (C.1), ``I(p) = D_b(p) + w(p) S_b(p) + (1 - w(p)) R(p)`` with
-     ``D_b`` / ``S_b`` BDPT's specular / smooth classes (:mod:`renderer.kernels.combined`),
-     ``R`` the ray-bundle image and the inverse-variance first-hit weight
+   * ``"prefix"`` (default): eq. (C.1), ``I(p) = E_r(p) + D_b(p) + w(p) S_b(p) + (1 - w(p)) (R(p) - E_r(p))``
+     with ``D_b`` / ``S_b`` BDPT's specular / smooth classes (:mod:`renderer.kernels.combined`),
+     ``R`` the ray-bundle image, ``E_r`` its emission seen directly (a term of its own, the ray
+     bundles' alone: :meth:`CombinedRenderer._bundle_emission`) and the inverse-variance first-hit weight
      ``w = n_p a_p / (n_p a_p + M b_p)`` at the counts done; ``a, b`` come from the pilot and the
      counts from the plan and the number of rounds, never from the main run's sample values,
      so the sum is unbiased with respect to the ray bundles' patch-discretized limit.
@@ -453,8 +454,8 @@ class CombinedRenderer:
         a two-sided t-test at 0.001 (:data:`BIAS_P`), with Welch-Satterthwaite degrees of
         freedom: the chain's variance comes from a few batch means, and the three channels
         share their error. (A chi-square on the three channels as if independent, the earlier
-        gate, let pure noise through on about 5% of the pixels; on cornell-box it sent blotches
-        of the ceiling to BDPT.) With a few pilot samples the clamped estimate alone is mostly
+        gate, let 2.7-3.1% of pure noise through where the channels share it; on cornell-box it
+        sent blotches of the ceiling to BDPT.) With a few pilot samples the clamped estimate alone is mostly
         noise: ungated, it raised the combined relMSE on cornell-box from 0.00073 to 0.0010.
         The pilot's images are independent of the main run's, so weights that read them keep
         the sum unbiased with respect to the ray bundles' own limit.

@@ -378,7 +378,8 @@ class RayBundleIteration:
         :meth:`step_terms`, ``terms=True``, and when ``emission_spp`` is 0): drawn once, so
         the batch means cannot see their error. Their spread over their count gives it.
         ``emission=False`` leaves out the variance of the separate emission image
-        (:attr:`emission_variance`), for a caller that estimates it apart.
+        (:attr:`emission_variance`), for a caller that does not weight that image (the
+        combined renderer's prefix weights take it whole).
         """
         spp, shape = self.eye_spp, (self.height, self.width)
         eye_emission = terms or self.emission_spp == 0
