@@ -242,7 +242,9 @@ class CombinedRenderer:
     every pixel gets; default 1 where the scene has an ideal mirror, whose specular class only
     BDPT renders, else 0), ``bdpt_heuristic`` ("power"),
     ``pool_bdpt`` / ``pool_bundles`` (radius in pixels over which pilot variances are pooled,
-    3 and 8: ray-bundle errors are smooth and their per-pixel estimates heavy-tailed),
+    3 and 16: ray-bundle errors are smooth and their per-pixel estimates heavy-tailed; a
+    short pilot chain's spike left regions with a variance the main run never had, and 16
+    beat 8 at 30 s on cornell-box and cornell-glossy, docs/combined.md),
     ``cost_bdpt`` / ``cost_iteration`` (seconds per BDPT pixel sample and per iteration: given
     costs replace the measured ones, which makes the allocation, and so the image, reproducible),
     ``budget`` (seconds of the whole render: the pilot then takes about ``pilot_share`` of it,
@@ -265,7 +267,7 @@ class CombinedRenderer:
     def __init__(self, kernel_scene: KernelScene, seed: int = 0, weights: str = "prefix",
                  objective: str = "relative", pilot_spp: int = 8, pilot_iterations: int = 64, min_spp: int | None = None,
                  bdpt_heuristic: str = "power", patches: int = 25_000, lines: int | None = None, eye_spp: int = DEFAULT_EYE_SPP,
-                 burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 8, cost_bdpt: float | None = None,
+                 burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 16, cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,
                  first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None, chains: int = 1):
