@@ -75,14 +75,14 @@ def test_the_emission_class_is_the_emitter_seen_directly(diffuse_furnace):
     """In the furnace every camera ray meets an emitting wall (Le = 1): the one-segment class averages to 1.
 
     Its two strategies (the camera ray hits the wall, or a light sample is splatted) are
-    MIS-weighted, so a pixel's value is random; 36 pixels x 64 samples, each estimate within
-    [0, 1 / (camera-side MIS weight)], give a standard error near 0.01: 8 of them is far past a
-    false failure of 1e-6 (Chebyshev: 1 / 64).
+    MIS-weighted, so the value is random: over seeds 0-29 the image mean (36 pixels x 64
+    samples) spread with a standard deviation of 0.00095. The bound 0.006 is 6.3 of them
+    (a mean of 2304 samples: normal tail below 1e-9).
     """
     images = BDPTImages(diffuse_furnace)
     images.add(5, np.full(36, 64, dtype=np.int64))
     emission = images.image(EMISSION)
-    assert abs(emission.mean() - 1.0) < 0.08, emission.mean()
+    assert abs(emission.mean() - 1.0) < 0.006, emission.mean()
     assert images.image(SMOOTH).mean() > 0.5  # the longer paths stay in the smooth class
 
 
