@@ -457,8 +457,9 @@ class CombinedRenderer:
         freedom: the chain's variance comes from a few batch means, and the three channels
         share their error. (A chi-square on the three channels as if independent, the earlier
         gate, let 2.7-3.1% of pure noise through where the channels share it; on cornell-box it
-        sent blotches of the ceiling to BDPT.) With a few pilot samples the clamped estimate alone is mostly
-        noise: ungated, it raised the combined relMSE on cornell-box from 0.00073 to 0.0010.
+        sent blotches of the ceiling to BDPT.) With a few pilot samples the clamped estimate
+        alone is mostly noise: ungated, it raised the combined relMSE on cornell-box from
+        0.00073 to 0.0010.
         The pilot's images are independent of the main run's, so weights that read them keep
         the sum unbiased with respect to the ray bundles' own limit.
         """
