@@ -48,7 +48,7 @@ from .data import KernelScene
 from .film import add_sample
 from .frame import frame_from_normal, to_local
 from .geometry import offset_origin
-from .jit import jit, parallel_jit
+from .jit import jit, jit_inline, jit_noalloc, parallel_jit
 from .lights import emission_pdf_w, emitted, light_pdf_a, sample_light_point
 from .rng import mix64, sample_key, uniform
 
@@ -58,20 +58,20 @@ _BLACK = (0.0, 0.0, 0.0)
 SPLAT_BLOCKS = 8  # fixed pixel blocks, each with its own splat buffer
 
 
-@jit
+@jit_noalloc
 def strategy_index(s, t):
     """Index of strategy (s, t) among the debug images: by segments ``s + t - 1``, then ``s``."""
     depth = s + t - 1
     return depth * (depth + 1) // 2 - 1 + s
 
 
-@jit
+@jit_noalloc
 def strategy_count(max_depth):
     """Number of strategies with 1 .. ``max_depth`` segments."""
     return (max_depth + 1) * (max_depth + 2) // 2 - 1
 
 
-@jit
+@jit_inline
 def _visible(scene, a, n_a, b, n_b, stack):
     """True when the segment between surface points ``a`` and ``b`` is unoccluded."""
     d = vec.sub(b, a)
@@ -84,13 +84,13 @@ def _visible(scene, a, n_a, b, n_b, stack):
     return not any_hit(scene.bvh, origin, vec.scale(segment, 1.0 / length), 0.0, length * (1.0 - _SHADOW_EPS), stack)
 
 
-@jit
+@jit_inline
 def local_direction(verts, k, w):
     """World direction ``w`` in the shading frame of vertex ``k`` of a subpath (``z`` along its normal)."""
     return to_local(frame_from_normal(shading_normal(verts, k)), w)
 
 
-@jit
+@jit_inline
 def _rev_at_previous(mats, verts, k, w_from_next):
     """Area density of ``verts[k-1]`` sampled at ``verts[k]`` arriving from ``w_from_next``."""
     wi = local_direction(verts, k, w_from_next)
@@ -99,7 +99,7 @@ def _rev_at_previous(mats, verts, k, w_from_next):
     return area_density(pdf_w, position(verts, k), position(verts, k - 1), geometric_normal(verts, k - 1))
 
 
-@jit
+@jit_noalloc
 def hit_emitter(scene, cam, t, light, ratios, ones, tag, param):
     """Strategy (0, t): the camera walk's vertex ``t - 1`` lies on an emitter."""
     mesh = scene.mesh
@@ -121,7 +121,7 @@ def hit_emitter(scene, cam, t, light, ratios, ones, tag, param):
     return value, weight
 
 
-@jit
+@jit_noalloc
 def next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param):
     """Strategy (1, t): a light point connected to camera vertex ``t - 1``; ``(value, weight, rays, w_z)``.
 
@@ -174,7 +174,7 @@ def next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param):
     return value, weight, 1, rgb_mean(f) * abs(wo_local[2])
 
 
-@jit
+@jit_noalloc
 def to_camera(scene, light, s, cam, stack, ratios, ones, tag, param, light_only):
     """Strategy (s, 1): light vertex ``s - 1`` seen by the camera; ``(value, weight, row, col, rays)``."""
     mats = scene.materials
@@ -216,7 +216,7 @@ def to_camera(scene, light, s, cam, stack, ratios, ones, tag, param, light_only)
     return value, weight, row, col, 1
 
 
-@jit
+@jit_noalloc
 def connect(scene, light, s, cam, t, stack, ratios, ones, tag, param):
     """Strategy (s >= 2, t >= 2): join ``light[s-1]`` and ``cam[t-1]``; ``(value, weight, rays, w_zy)``.
 
@@ -255,13 +255,13 @@ def connect(scene, light, s, cam, t, stack, ratios, ones, tag, param):
     return value, weight, 1, rgb_mean(f_z) * abs(z_wo[2]) * rgb_mean(f_y) * abs(y_wi[2])
 
 
-@jit
+@jit_inline
 def rgb_mean(rgb):
     """The mean of an RGB triple: the scalar the seed's densities and sums use."""
     return (rgb[0] + rgb[1] + rgb[2]) / 3.0
 
 
-@jit
+@jit_inline
 def walk_density(verts, last):
     """The seed's random-walk density ``prod w`` over the reflection vertices ``1 .. last`` of a walk."""
     p = 1.0
@@ -270,7 +270,7 @@ def walk_density(verts, last):
     return p
 
 
-@jit
+@jit_noalloc
 def _record_term(terms, seed_sums, depth, weighted, density):
     """Add one camera-side estimate to a sample's per-depth terms and to its seed sums (S_1, S_2)."""
     if depth > terms.shape[0]:
@@ -282,13 +282,13 @@ def _record_term(terms, seed_sums, depth, weighted, density):
     seed_sums[1] += m * m * density * density * (2.0 * math.pi) ** (depth - 1)
 
 
-@jit
+@jit_noalloc
 def _debug_add(images, index, row, col, value):
     for c in range(3):
         images[index, row, col, c] += value[c]
 
 
-@jit
+@jit_noalloc
 def trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag, param, light_only,
                  splat, debug_depth, debug_weighted, debug_unweighted, debug_splat_weighted,
                  debug_splat_unweighted, terms, seed_sums):
@@ -391,7 +391,7 @@ def new_workspace():
             np.ones(2 * MAX_VERTICES + 2))
 
 
-@jit
+@jit_noalloc
 def block_pixels(block, n_blocks, n_pixels):
     """``(first, end)`` of the flat pixel indices of fixed block ``block`` out of ``n_blocks``.
 

@@ -28,17 +28,17 @@ from __future__ import annotations
 from misseries.kernels.weights import heuristic_weight
 
 from .bdpt_walk import DELTA, MAT, PDF_FWD, PDF_REV, rr_survival
-from .jit import jit
+from .jit import jit_inline, jit_noalloc
 
 
-@jit
+@jit_inline
 def _ratio_factor(rev, fwd):
     if not fwd > 0.0:
         return 0.0
     return rev / fwd
 
 
-@jit
+@jit_noalloc
 def mis_weight(mats, rr_depth, cam, light, s, t, z_rev_last, z_rev_prev, y_rev_last, y_rev_prev,
                ratios, ones, tag, param):
     """Weight of strategy ``(s, t)`` for the path ``light[0..s-1], cam[t-1..0]``.

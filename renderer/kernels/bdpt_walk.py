@@ -52,7 +52,7 @@ from .bvh import closest_hit
 from .camera import camera_pdf_w, generate_ray
 from .frame import frame_from_normal, to_local, to_world
 from .geometry import offset_origin, surface_point
-from .jit import jit
+from .jit import jit, jit_inline, jit_noalloc
 from .lights import sample_emission
 from .rng import uniform
 
@@ -74,43 +74,43 @@ def new_subpath():
     return np.empty((MAX_VERTICES, N_FIELDS))
 
 
-@jit
+@jit_inline
 def camera_nee_dims(k):
     """First of the three random dimensions of the next-event light point at camera vertex ``k``."""
     return 2 + CAMERA_DIMS_PER_VERTEX * (k - 1) + 4
 
 
-@jit
+@jit_inline
 def position(verts, k):
     return verts[k, P], verts[k, P + 1], verts[k, P + 2]
 
 
-@jit
+@jit_inline
 def geometric_normal(verts, k):
     return verts[k, NG], verts[k, NG + 1], verts[k, NG + 2]
 
 
-@jit
+@jit_inline
 def shading_normal(verts, k):
     return verts[k, NS], verts[k, NS + 1], verts[k, NS + 2]
 
 
-@jit
+@jit_inline
 def incoming(verts, k):
     return verts[k, WI], verts[k, WI + 1], verts[k, WI + 2]
 
 
-@jit
+@jit_inline
 def throughput(verts, k):
     return verts[k, BETA], verts[k, BETA + 1], verts[k, BETA + 2]
 
 
-@jit
+@jit_inline
 def material(verts, k):
     return int(verts[k, MAT])
 
 
-@jit
+@jit_inline
 def _write(verts, k, p, n_g, n_s, wi, beta, pdf_fwd, m, tri):
     for c in range(3):
         verts[k, P + c] = p[c]
@@ -126,12 +126,12 @@ def _write(verts, k, p, n_g, n_s, wi, beta, pdf_fwd, m, tri):
     verts[k, F_COS] = 0.0
 
 
-@jit
+@jit_inline
 def _mean(rgb):
     return (rgb[0] + rgb[1] + rgb[2]) / 3.0
 
 
-@jit
+@jit_inline
 def area_density(pdf_w, from_p, to_p, to_n_g):
     """Solid-angle density at ``from_p`` turned into area density at ``to_p`` (normal ``to_n_g``)."""
     d = vec.sub(to_p, from_p)
@@ -141,7 +141,7 @@ def area_density(pdf_w, from_p, to_p, to_n_g):
     return pdf_w * abs(vec.dot(to_n_g, d)) / (dist2 * math.sqrt(dist2))
 
 
-@jit
+@jit_inline
 def rr_survival(mats, m, k, rr_depth):
     """Probability that vertex ``k`` of a walk (material ``m``) continues; 1 at an end point."""
     if k < 1 or k < rr_depth or m < 0:
@@ -155,7 +155,7 @@ def rr_survival(mats, m, k, rr_depth):
     return min(max(a, 0.0), MAX_SURVIVAL)
 
 
-@jit
+@jit_inline
 def _hit(scene, o, d, stack):
     """Closest surface along the ray: ``(ok, p, n_g, n_s, tri)``."""
     tri, t, b1, b2 = closest_hit(scene.bvh, o, d, 0.0, np.inf, stack)
@@ -167,7 +167,7 @@ def _hit(scene, o, d, stack):
     return True, p, n_g, n_s, tri
 
 
-@jit
+@jit_noalloc
 def camera_subpath(scene, key, row, col, verts, max_vertices, stack):
     """Trace the camera walk of one pixel sample into ``verts``: ``(vertex count, rays)``."""
     cam, mats = scene.camera, scene.materials
@@ -212,7 +212,7 @@ def camera_subpath(scene, key, row, col, verts, max_vertices, stack):
     return n, rays
 
 
-@jit
+@jit_noalloc
 def light_subpath(scene, key, verts, max_vertices, stack):
     """Trace a light walk into ``verts``: ``(vertex count, rays)``; 0 vertices without lights."""
     mats = scene.materials

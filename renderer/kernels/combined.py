@@ -42,7 +42,7 @@ from .bdpt import (LIGHT_STREAM, block_pixels, connect, hit_emitter, local_direc
 from .bdpt_walk import DELTA, MAX_VERTICES, camera_subpath, incoming, light_subpath, material, position
 from .bsdf import bsdf_eval
 from .data import KernelScene
-from .jit import jit, parallel_jit
+from .jit import jit, jit_noalloc, parallel_jit
 from .rng import mix64, sample_key
 
 SMOOTH, SPECULAR, SEED, EMISSION = 0, 1, 2, 3
@@ -50,7 +50,7 @@ KINDS = 4
 _TWO_PI = 2.0 * math.pi
 
 
-@jit
+@jit_noalloc
 def _light_to_camera_density(mats, light, s, eye):
     """``f |cos|`` of light vertex ``s - 1`` seen from the eye (cosine on its light side)."""
     if s < 2:
@@ -62,7 +62,7 @@ def _light_to_camera_density(mats, light, s, eye):
     return (f[0] + f[1] + f[2]) / 3.0 * abs(wo[2])
 
 
-@jit
+@jit_noalloc
 def _mirror_flags(verts, n, flags):
     """``flags[k]``: some vertex ``1 .. k`` of the walk went on through a mirror lobe."""
     flags[0] = False
@@ -70,7 +70,7 @@ def _mirror_flags(verts, n, flags):
         flags[k] = flags[k - 1] or verts[k, DELTA] != 0.0
 
 
-@jit
+@jit_noalloc
 def _seed_weight(sum_bdpt, sum_bundles, n_bdpt, n_bundles, scratch):
     """BDPT's seed weight ``v_1 / (v_1 + v_2)``, ``v_k = N_k / S_k`` (eq. (C.5)), by the core's kernel.
 
@@ -88,13 +88,13 @@ def _seed_weight(sum_bdpt, sum_bundles, n_bdpt, n_bundles, scratch):
     return out[0, 0]
 
 
-@jit
+@jit_noalloc
 def _add(images, kind, row, col, value, scale):
     for c in range(3):
         images[kind, row, col, c] += value[c] * scale
 
 
-@jit
+@jit_noalloc
 def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag, param, n_bdpt_image, n_bundles,
                     mirror_cam, mirror_light, scratch, camera, splat, seed_weight):
     """One pixel sample into ``camera[kind]`` and ``splat[kind]``; returns ``(rays, dropped)``."""

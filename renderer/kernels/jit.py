@@ -12,8 +12,8 @@ kernel reading the scene tuple at every path vertex this cost several times the 
 work (a light sample: 345 ns with, 27 ns without) and, the counters being shared, it
 serialised the threads. Kernels that allocate no array and return none only borrow the
 arrays their caller holds, so they need no counting: the hot kernels (traversal, BSDFs,
-lights, camera, film, path) use ``jit_noalloc``. A function that allocates must use
-``jit`` (numba refuses ``np.empty`` without NRT at compile time).
+lights, camera, film, path, BDPT, ray bundles) use ``jit_noalloc``. A function that
+allocates must use ``jit`` (numba refuses ``np.empty`` without NRT at compile time).
 
 ``jit_inline`` is ``jit_noalloc`` inlined by numba into each caller. A call between
 kernels passes every array of a tuple argument as its full descriptor (pointer, shape,
