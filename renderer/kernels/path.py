@@ -214,7 +214,7 @@ def render_pass(scene, seed, sample_start, n_samples, total, total_sq, count, ba
     shares left a thread idle for up to a tenth of a pass. The image does not depend on
     the split. (Called from Python: numba cannot cache a kernel that sets the chunk size.)
     """
-    previous_chunk = set_parallel_chunksize(_PIXELS_PER_CHUNK)
+    previous_chunk = set_parallel_chunksize(1)  # one chunk of _PIXELS_PER_CHUNK pixels at a time
     try:
         _render_pass(scene, seed, sample_start, n_samples, total, total_sq, count, bad, rays)
     finally:
@@ -231,21 +231,24 @@ def _render_pass(scene, seed, sample_start, n_samples, total, total_sq, count, b
 @parallel_jit
 def _render_pass_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, seed,
                           sample_start, n_samples, total, total_sq, count, bad, rays):
-    # numba's parallel loops take flat tuples only: the scene is rebuilt inside the loop
+    # numba's parallel loops take flat tuples only: the scene is rebuilt inside the loop;
+    # the scratch arrays are allocated once per chunk of pixels, not once per pixel
     width = camera.width
-    for pixel in prange(width * camera.height):
+    n_pixels = width * camera.height
+    end = sample_start + n_samples
+    for chunk in prange((n_pixels + _PIXELS_PER_CHUNK - 1) // _PIXELS_PER_CHUNK):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        row, col = pixel // width, pixel % width
         stack = new_stack()
         packet = new_packet()
         lanes = new_path_lanes()
-        end = sample_start + n_samples
-        for first in range(sample_start, end, LANES):
-            n_paths = min(LANES, end - first)
-            trace_paths(scene, seed, pixel, first, n_paths, lanes, packet, stack)
-            for k in range(n_paths):  # in sample order: the film's sums do not depend on the packets
-                rays[pixel] += lanes.rays[k]
-                value = (lanes.total[k, 0], lanes.total[k, 1], lanes.total[k, 2])
-                if not add_sample(total, total_sq, count, row, col, value):
-                    bad[pixel] += 1
-                    add_sample(total, total_sq, count, row, col, (0.0, 0.0, 0.0))
+        for pixel in range(chunk * _PIXELS_PER_CHUNK, min(n_pixels, (chunk + 1) * _PIXELS_PER_CHUNK)):
+            row, col = pixel // width, pixel % width
+            for first in range(sample_start, end, LANES):
+                n_paths = min(LANES, end - first)
+                trace_paths(scene, seed, pixel, first, n_paths, lanes, packet, stack)
+                for k in range(n_paths):  # in sample order: the film's sums do not depend on the packets
+                    rays[pixel] += lanes.rays[k]
+                    value = (lanes.total[k, 0], lanes.total[k, 1], lanes.total[k, 2])
+                    if not add_sample(total, total_sq, count, row, col, value):
+                        bad[pixel] += 1
+                        add_sample(total, total_sq, count, row, col, (0.0, 0.0, 0.0))
