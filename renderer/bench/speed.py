@@ -14,8 +14,13 @@ triangles (a finely tessellated sphere in the Cornell box, written as binary PLY
 
 With Mitsuba 3 importable, each scene is rendered by Mitsuba's ``path`` integrator for the
 same budget, and the ratios ours/Mitsuba of samples per second and of relMSE at equal
-time are printed. Final line: ``pt_speed_ratio=<min over scenes of ours/Mitsuba samples
-per second>`` (``nan`` without Mitsuba).
+time are printed. The two renderers take turns, ``--rounds`` times per scene (ours, then
+Mitsuba, then ours again, ...): on a shared machine the load drifts within seconds, and a
+scene's speed ratio is the median of its rounds' ratios, each from two renders a few
+seconds apart (the rounds' ratios are printed too). Samples per second are medians over
+the rounds; relMSE and its ratio come from the first round. Final line:
+``pt_speed_ratio=<min over scenes of the median ours/Mitsuba samples per second>``
+(``nan`` without Mitsuba).
 """
 
 from __future__ import annotations
@@ -38,7 +43,10 @@ GENERATED = "sphere-1m"
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--seconds", type=float, default=8.0, help="render budget per scene and renderer (default: %(default)s)")
+    parser.add_argument("--seconds", type=float, default=8.0,
+                        help="render budget per scene, renderer and round (default: %(default)s)")
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="turns of ours and Mitsuba per scene; the ratio is their median (default: %(default)s)")
     parser.add_argument("--scenes", default="cornell-box,cornell-glossy,cornell-caustic,room," + GENERATED,
                         help="comma-separated built-in scenes and/or 'sphere-1m' (default: all five)")
     parser.add_argument("--triangles", type=int, default=1_000_000, help="size of the generated scene (default: %(default)s)")
@@ -56,9 +64,11 @@ def run(args) -> dict:
     for name in names:
         if name not in NAMES and name != GENERATED:
             raise ValueError(f"bench speed: unknown scene '{name}'; choose from {', '.join(NAMES)}, {GENERATED}")
+    if args.rounds < 1:
+        raise ValueError(f"bench speed: --rounds must be at least 1, got {args.rounds}")
     mitsuba = None if args.no_mitsuba else _choose_variant(args.variant)
     print(f"# NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'default')}, cpus={os.cpu_count()}, "
-          f"render budget {args.seconds:g} s per scene and renderer")
+          f"render budget {args.seconds:g} s per scene, renderer and round, {args.rounds} rounds")
     with tempfile.TemporaryDirectory(prefix="renderer-bench-") as scratch:
         scratch = Path(scratch)
         paths = {name: (generate_sphere_scene(scratch / GENERATED, args.triangles) if name == GENERATED else scene_path(name))
@@ -69,11 +79,16 @@ def run(args) -> dict:
                   f"compile {cold['compile']:.2f} s")
         rows = []
         for name in names:
-            row = measure_ours(name, paths[name], args.seconds, args.rays)
+            row, kernel_scene = measure_rays(name, paths[name], args.rays)
             if not args.no_startup:
                 row["warm_start"] = startup_seconds(paths[name], scratch / "numba-cache")["wall"]
-            if mitsuba is not None:
-                row.update(measure_mitsuba(name, paths[name], args.seconds, mitsuba, scratch))
+            rounds = []
+            for _ in range(args.rounds):
+                measured = measure_ours(name, kernel_scene, args.seconds)
+                if mitsuba is not None:
+                    measured.update(measure_mitsuba(name, paths[name], args.seconds, mitsuba, scratch))
+                rounds.append(measured)
+            row.update(_over_rounds(rounds))
             rows.append(row)
             print(_row_text(row), flush=True)
     print(_table(rows))
@@ -150,14 +165,11 @@ def write_binary_ply(path: Path, positions: np.ndarray, normals: np.ndarray, fac
     path.write_bytes(header + vertices.tobytes() + records.tobytes())
 
 
-def measure_ours(name: str, path: Path, seconds: float, n_rays: int) -> dict:
-    """BVH build, closest-hit rays/s, samples/s and relMSE (shipped scenes) of our renderer."""
+def measure_rays(name: str, path: Path, n_rays: int) -> tuple[dict, object]:
+    """Load time, BVH build and closest-hit rays/s of our renderer; also the prepared scene."""
     from renderer.bench._rays import random_rays, trace_closest, trace_closest_packets
-    from renderer.compare import relmse
     from renderer.kernels.data import prepare_scene
-    from renderer.render import render
     from renderer.scene import load_scene
-    from renderer.scene.builtin import NAMES, reference
 
     start = time.perf_counter()
     scene = load_scene(path)
@@ -181,13 +193,36 @@ def measure_ours(name: str, path: Path, seconds: float, n_rays: int) -> dict:
     if not np.allclose(packet_t, out_t, rtol=1e-12, atol=0.0):
         raise RuntimeError(f"bench speed: {name}: packet and single-ray closest hits differ")
 
-    result = render(kernel_scene, technique="path", seconds=seconds, progress=False)
     row = {"scene": name, "triangles": len(scene.mesh.triangles), "load": load_seconds, "bvh": bvh_seconds,
            "rays_per_second": rays_per_second, "packet_rays_per_second": packet_rays_per_second,
-           "hit_fraction": float(np.mean(out_tri >= 0)),
-           "spp": result.spp, "samples_per_second": result.samples_per_second}
+           "hit_fraction": float(np.mean(out_tri >= 0))}
+    return row, kernel_scene
+
+
+def measure_ours(name: str, kernel_scene, seconds: float) -> dict:
+    """Path-traced samples/s for a time budget, and the image's relMSE (shipped scenes)."""
+    from renderer.compare import relmse
+    from renderer.render import render
+    from renderer.scene.builtin import NAMES, reference
+
+    result = render(kernel_scene, technique="path", seconds=seconds, progress=False)
+    row = {"spp": result.spp, "samples_per_second": result.samples_per_second}
     if name in NAMES:
         row["relmse"] = relmse(result.image, reference(name))
+    return row
+
+
+def _over_rounds(rounds: list[dict]) -> dict:
+    """One scene's figures from its rounds: rates and the speed ratio as medians, relMSE from the first."""
+    row = dict(rounds[0])
+    row["samples_per_second"] = float(np.median([r["samples_per_second"] for r in rounds]))
+    if all("mitsuba_samples_per_second" in r for r in rounds):
+        ratios = [r["samples_per_second"] / r["mitsuba_samples_per_second"] for r in rounds]
+        row["mitsuba_samples_per_second"] = float(np.median([r["mitsuba_samples_per_second"] for r in rounds]))
+        row["speed_ratio"] = float(np.median(ratios))
+        row["speed_ratio_rounds"] = ",".join(f"{ratio:.3f}" for ratio in ratios)
+    else:
+        row.pop("mitsuba_samples_per_second", None)
     return row
 
 
@@ -238,8 +273,6 @@ def startup_seconds(path: Path, cache_dir: Path) -> dict:
 
 
 def _with_ratios(row: dict) -> dict:
-    if "mitsuba_samples_per_second" in row:
-        row["speed_ratio"] = row["samples_per_second"] / row["mitsuba_samples_per_second"]
     if "mitsuba_relmse" in row and "relmse" in row:
         row["relmse_ratio"] = row["relmse"] / row["mitsuba_relmse"]
     return row

@@ -61,6 +61,22 @@ def test_speed_options_parse():
         speed.run(parser.parse_args(["--scenes", "hall", "--no-mitsuba"]))
 
 
+def test_speed_ratio_is_the_median_of_the_rounds():
+    """A round slowed by a burst of load on one renderer does not set the scene's ratio."""
+    rounds = [{"spp": 10, "samples_per_second": ours, "mitsuba_samples_per_second": theirs, "relmse": 0.1 * k}
+              for k, (ours, theirs) in enumerate([(1.0, 2.0), (0.5, 2.0), (1.2, 2.0)])]
+    row = speed._over_rounds(rounds)
+    assert row["speed_ratio"] == 0.5 and row["speed_ratio_rounds"] == "0.500,0.250,0.600"
+    assert row["samples_per_second"] == 1.0 and row["mitsuba_samples_per_second"] == 2.0
+    assert row["relmse"] == 0.0  # the first round's image
+    without = speed._over_rounds([{"spp": 1, "samples_per_second": 3.0}, {"spp": 1, "samples_per_second": 1.0}])
+    assert without["samples_per_second"] == 2.0 and "speed_ratio" not in without
+    parser = argparse.ArgumentParser()
+    speed.add_arguments(parser)
+    with pytest.raises(ValueError, match="--rounds must be at least 1"):
+        speed.run(parser.parse_args(["--rounds", "0", "--no-mitsuba"]))
+
+
 def test_generated_sphere_is_closed_outward_and_large_enough(tmp_path):
     positions, faces = speed.tessellated_sphere(5000)
     assert len(faces) >= 5000
