@@ -9,7 +9,10 @@ Techniques plug in through a registry: a class registered with
 :func:`register_technique` is built as ``cls(scene, kernel_scene, **options)`` and must
 offer ``compile()`` (warm-up) and ``render_pass(film, seed, sample_start, n_samples) ->
 rays traced``; it may offer ``finish(film)``, called once after the last pass (e.g. to
-write debug outputs). Unknown names are imported from ``renderer.techniques.<name>``.
+write debug outputs), and ``pass_granularity``, a number of samples that passes should be
+a multiple of (the path tracer traces the samples of a pixel in packets of four: a pass of
+five samples pays for two packets). Unknown names are imported from
+``renderer.techniques.<name>``.
 """
 
 from __future__ import annotations
@@ -102,6 +105,20 @@ class RenderResult:
         return self.rays / self.seconds if self.seconds > 0 else 0.0
 
 
+def pass_size(wanted: int, limit: int | None, granularity: int) -> int:
+    """Samples of the next pass: ``wanted`` cut to a multiple of ``granularity``, never above ``limit``.
+
+    ``limit`` (None: no limit) is what the sample or time budget still allows. Below one
+    granularity the pass takes a whole one when the budget allows it, else what is left.
+    """
+    n = wanted if limit is None else min(wanted, limit)
+    if n >= granularity:
+        return n - n % granularity
+    if limit is None or limit >= granularity:
+        return granularity
+    return max(1, n)
+
+
 def render(scene: Scene | KernelScene, technique: str = "path", spp: int | None = None,
            seconds: float | None = None, seed: int = 0, progress: bool = True, **options) -> RenderResult:
     """Render ``scene`` with ``technique`` for ``spp`` samples per pixel or ``seconds`` of time.
@@ -131,19 +148,22 @@ def render(scene: Scene | KernelScene, technique: str = "path", spp: int | None 
     film = Film(cam.width, cam.height)
     done, rays, interrupted = 0, 0, False
     pass_spp, elapsed = 1, 0.0
+    granularity = int(getattr(engine, "pass_granularity", 1))
     bar = tqdm(total=spp if spp is not None else float(seconds), disable=not progress, leave=False,
                unit="spp" if spp is not None else "s", desc=f"{technique}")
     start = time.perf_counter()
     try:
         while spp is None or done < spp:
-            n = pass_spp if spp is None else min(pass_spp, spp - done)
+            limit = None if spp is None else spp - done
             if seconds is not None:
                 remaining = seconds - elapsed
                 if remaining <= 0.0:
                     interrupted = spp is not None
                     break
                 if done > 0:
-                    n = max(1, min(n, int(remaining / (elapsed / done))))
+                    in_time = max(1, int(remaining / (elapsed / done)))
+                    limit = in_time if limit is None else min(limit, in_time)
+            n = pass_size(pass_spp, limit, granularity)
             pass_start = time.perf_counter()
             rays += engine.render_pass(film, int(seed), done, n)
             done += n

@@ -6,6 +6,7 @@ import numpy as np
 
 from renderer.film import Film
 from renderer.kernels.data import KernelScene
+from renderer.kernels.packet import LANES
 from renderer.kernels.path import render_pass
 from renderer.render import register_technique
 from renderer.scene.model import Scene
@@ -14,6 +15,8 @@ from renderer.scene.model import Scene
 @register_technique("path")
 class PathTechnique:
     """Unidirectional path tracing with NEE and power-heuristic MIS (Mitsuba's ``path``)."""
+
+    pass_granularity = LANES  # a pixel's samples go through the BVH in packets of this many
 
     def __init__(self, scene: Scene, kernel_scene: KernelScene, **options):
         if options:

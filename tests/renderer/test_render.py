@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from renderer.film import Film
-from renderer.render import available_techniques, register_technique, render, technique_class
+from renderer.render import available_techniques, pass_size, register_technique, render, technique_class
 from tests.renderer.handmade import cornell_box
 
 
@@ -24,6 +24,15 @@ def test_time_budget_ends_the_render():
     assert result.seconds < 5.0
     capped = render(cornell_box(32, 32), spp=10**7, seconds=0.3, progress=False)
     assert capped.interrupted and 1 <= capped.spp < 10**7
+
+
+def test_passes_are_cut_to_whole_packets_within_the_budget():
+    assert [pass_size(wanted, None, 4) for wanted in (1, 3, 4, 5, 7, 8, 9)] == [4, 4, 4, 4, 4, 8, 8]
+    assert pass_size(9, 6, 4) == 4 and pass_size(9, 3, 4) == 3 and pass_size(2, 2, 4) == 2
+    assert [pass_size(wanted, limit, 1) for wanted, limit in ((5, None), (5, 3), (1, 1))] == [5, 3, 1]
+    # an spp budget that is no multiple of the packet still ends exactly on it
+    result = render(cornell_box(8, 8), spp=7, progress=False)
+    assert result.spp == 7
 
 
 class _Interrupting:
