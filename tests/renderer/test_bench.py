@@ -64,10 +64,12 @@ def test_speed_options_parse():
 def test_speed_ratio_is_the_median_of_the_rounds():
     """A round slowed by a burst of load on one renderer does not set the scene's ratio."""
     rounds = [{"spp": 10, "samples_per_second": ours, "mitsuba_samples_per_second": theirs, "relmse": 0.1 * k}
-              for k, (ours, theirs) in enumerate([(1.0, 2.0), (0.5, 2.0), (1.2, 2.0)])]
+              for k, (ours, theirs) in enumerate([(0.5, 0.5), (1.0, 1.5), (1.5, 2.0)])]
+    # ratios 1, 2/3, 3/4: the median (3/4) is neither the first round's, nor the mean, nor the
+    # ratio of the median rates (1 / 1.5)
     row = speed._over_rounds(rounds)
-    assert row["speed_ratio"] == 0.5 and row["speed_ratio_rounds"] == "0.500,0.250,0.600"
-    assert row["samples_per_second"] == 1.0 and row["mitsuba_samples_per_second"] == 2.0
+    assert row["speed_ratio"] == 0.75 and row["speed_ratio_rounds"] == "1.000,0.667,0.750"
+    assert row["samples_per_second"] == 1.0 and row["mitsuba_samples_per_second"] == 1.5
     assert row["relmse"] == 0.0  # the first round's image
     without = speed._over_rounds([{"spp": 1, "samples_per_second": 3.0}, {"spp": 1, "samples_per_second": 1.0}])
     assert without["samples_per_second"] == 2.0 and "speed_ratio" not in without
