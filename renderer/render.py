@@ -116,7 +116,7 @@ def pass_size(wanted: int, limit: int | None, granularity: int) -> int:
         return n - n % granularity
     if limit is None or limit >= granularity:
         return granularity
-    return max(1, n)
+    return n
 
 
 def render(scene: Scene | KernelScene, technique: str = "path", spp: int | None = None,
