@@ -244,7 +244,10 @@ class CombinedRenderer:
     ``pool_bdpt`` / ``pool_bundles`` (radius in pixels over which pilot variances are pooled,
     3 and 16: ray-bundle errors are smooth and their per-pixel estimates heavy-tailed; a
     short pilot chain's spike left regions with a variance the main run never had, and 16
-    beat 8 at 30 s on cornell-box and cornell-glossy, docs/combined.md),
+    beat 8 at 30 s on cornell-box and cornell-glossy, docs/combined.md), ``pool_specular``
+    (16: the radius of the specular class's variance, the BDPT part ray bundles cannot render;
+    its paths are rare, and at the smooth class's radius most windows of the pilot saw none,
+    which starved those pixels of samples: docs/combined.md, *Seventh session*),
     ``cost_bdpt`` / ``cost_iteration`` (seconds per BDPT pixel sample and per iteration: given
     costs replace the measured ones, which makes the allocation, and so the image, reproducible),
     ``budget`` (seconds of the whole render: the pilot then takes about ``pilot_share`` of it,
@@ -267,7 +270,8 @@ class CombinedRenderer:
     def __init__(self, kernel_scene: KernelScene, seed: int = 0, weights: str = "prefix",
                  objective: str = "relative", pilot_spp: int = 8, pilot_iterations: int = 64, min_spp: int | None = None,
                  bdpt_heuristic: str = "power", patches: int = 25_000, lines: int | None = None, eye_spp: int = DEFAULT_EYE_SPP,
-                 burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 16, cost_bdpt: float | None = None,
+                 burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 16, pool_specular: int = 16,
+                 cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,
                  first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None, chains: int = 1):
@@ -286,7 +290,10 @@ class CombinedRenderer:
         self.weights, self.objective = weights, objective
         self.pilot_spp, self.pilot_iterations, self.min_spp = int(pilot_spp), int(pilot_iterations), int(min_spp)
         self.bdpt_heuristic = bdpt_heuristic
-        self.pool_bdpt, self.pool_bundles = int(pool_bdpt), int(pool_bundles)
+        for name, value in (("pool_bdpt", pool_bdpt), ("pool_bundles", pool_bundles), ("pool_specular", pool_specular)):
+            if isinstance(value, bool) or int(value) != value or value < 0:
+                raise ValueError(f"combined: {name} must be an integer >= 0 (a radius in pixels), got {value!r}")
+        self.pool_bdpt, self.pool_bundles, self.pool_specular = int(pool_bdpt), int(pool_bundles), int(pool_specular)
         for name, value in (("cost_bdpt", cost_bdpt), ("cost_iteration", cost_iteration)):
             if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"combined: {name} must be a positive number of seconds, got {value!r}")
@@ -385,8 +392,10 @@ class CombinedRenderer:
                   for a, b, c in zip(smooth[measuring:], specular[measuring:], emission[measuring:])]
         reused_image = np.mean(reused, axis=0) if reused else np.zeros((self.height, self.width, 3))
         smooth, specular = np.array(smooth[:measuring]), np.array(specular[:measuring])
-        var_bdpt = masked_pool(smooth.mean(axis=3).var(axis=0, ddof=1), mask, self.pool_bdpt)
-        var_both = masked_pool((smooth + specular).mean(axis=3).var(axis=0, ddof=1), mask, self.pool_bdpt)
+        per_sample_smooth = smooth.mean(axis=3).var(axis=0, ddof=1)
+        var_bdpt = masked_pool(per_sample_smooth, mask, self.pool_bdpt)
+        var_specular = np.maximum(masked_pool((smooth + specular).mean(axis=3).var(axis=0, ddof=1), mask, self.pool_specular)
+                                  - masked_pool(per_sample_smooth, mask, self.pool_specular), 0.0)
         mean = np.stack([masked_pool(c, mask, self.pool_bdpt) for c in (smooth + specular).mean(axis=0).transpose(2, 0, 1)],
                         axis=2) + np.mean(emission[:measuring], axis=0)
         chain = self.bundles
@@ -412,7 +421,7 @@ class CombinedRenderer:
         for _ in range(gap):
             chain.step()
         cost_bdpt, cost_iteration = self.given_costs
-        self.pilot = Pilot(var_bdpt, np.maximum(var_both - var_bdpt, 0.0), var_bundles, var_fixed, mean, smooth, specular, mask,
+        self.pilot = Pilot(var_bdpt, var_specular, var_bundles, var_fixed, mean, smooth, specular, mask,
                            cost_bdpt or bdpt_seconds / pixel_samples, cost_iteration or iteration_seconds,
                            time.perf_counter() - start, setup_seconds, reused_image, len(reused))
         return self.pilot

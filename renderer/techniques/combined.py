@@ -8,7 +8,7 @@ When the render ends, the film holds the combined image and its predicted varian
 
 Options (``--option KEY=VALUE``): ``weights`` ("prefix" or "seed"), ``objective``,
 ``pilot_spp``, ``pilot_iterations``, ``min_spp``, ``bdpt_heuristic``, ``pool_bdpt``,
-``pool_bundles``, ``reuse_pilot``, and the ray-bundle ``patches``, ``lines``, ``eye_spp``,
+``pool_bundles``, ``pool_specular``, ``reuse_pilot``, and the ray-bundle ``patches``, ``lines``, ``eye_spp``,
 ``burn_in``, ``first_shot_eye`` (see :class:`renderer.combined.CombinedRenderer`).
 """
 

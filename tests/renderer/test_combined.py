@@ -189,6 +189,20 @@ def test_bad_options_are_refused(mixed):
     for chains in (0, 4, True):
         with pytest.raises(ValueError, match="chains"):
             CombinedRenderer(mixed, chains=chains)
+    for name, radius in (("pool_specular", -1), ("pool_bdpt", 1.5), ("pool_bundles", True)):
+        with pytest.raises(ValueError, match=name):
+            CombinedRenderer(mixed, **{name: radius})
+
+
+def test_the_specular_variance_is_pooled_over_its_own_radius(mixed):
+    """var(S + D) - var(S) over ``pool_specular`` pixels, the smooth class's variance over ``pool_bdpt``."""
+    engine = CombinedRenderer(mixed, pilot_stride=1, **{**SMALL, "pool_bdpt": 0}, pool_specular=2)
+    pilot = engine.run_pilot()
+    smooth = pilot.smooth_batches.mean(axis=3).var(axis=0, ddof=1)
+    both = (pilot.smooth_batches + pilot.specular_batches).mean(axis=3).var(axis=0, ddof=1)
+    assert np.allclose(pilot.var_bdpt, smooth)  # radius 0: each pixel its own
+    assert np.allclose(pilot.var_specular, np.maximum(box_filter(both, 2) - box_filter(smooth, 2), 0.0))
+    assert np.any(pilot.var_specular > 0) and not np.allclose(pilot.var_specular, np.maximum(both - smooth, 0.0))
 
 
 def test_the_chain_count_reaches_the_ray_bundle_chain(diffuse_furnace):
