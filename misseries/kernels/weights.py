@@ -177,31 +177,40 @@ def seed_path_weights(pdfs, terms, counts, length, out):
     """Fill ``out[k, n]`` with the seed's path-level weights ``v_i / sum_k v_k`` (eq. 3.8).
 
     A path whose terms are all zero carries nothing; it gets the balance weights of its
-    last prefix density so that the weights still sum to one.
+    last prefix density so that the weights still sum to one. Allocates nothing (``out``
+    holds the un-normalized weights first), so kernels compiled without reference counting
+    can call it.
     """
     k, n, _ = pdfs.shape
-    unnormalized = np.empty(k)
-    column = np.empty(k)
     for a in range(n):
         depth = length[a]
         infinite = False
         total = 0.0
         for i in range(k):
             v = seed_unnormalized_weight(terms[a], pdfs[i, a], depth, counts[i])
-            unnormalized[i] = v
+            out[i, a] = v
             if v == math.inf:
                 infinite = True
             else:
                 total += v
         if infinite or not total > 0.0:
-            last = max(depth - 1, 0)
-            for m in range(k):
-                column[m] = pdfs[m, a, last] if depth > 0 else 1.0
-            for i in range(k):
-                out[i, a] = balance_weight(column, counts, i)
+            _last_density_balance(pdfs, counts, a, depth, out)
         else:
             for i in range(k):
-                out[i, a] = unnormalized[i] / total
+                out[i, a] = out[i, a] / total
+
+
+@inline_jit
+def _last_density_balance(pdfs, counts, a, depth, out):
+    """``out[:, a]``: the balance weights (:func:`balance_weight`) of path ``a``'s last prefix density."""
+    k = pdfs.shape[0]
+    last = max(depth - 1, 0)
+    total = 0.0
+    for m in range(k):
+        total += counts[m] * (pdfs[m, a, last] if depth > 0 else 1.0)
+    for i in range(k):
+        own = counts[i] * (pdfs[i, a, last] if depth > 0 else 1.0)
+        out[i, a] = own / total if own > 0.0 and total > 0.0 and total < math.inf else 0.0
 
 
 ESTIMATE_OK = 0

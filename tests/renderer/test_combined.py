@@ -9,6 +9,10 @@ image may differ from the exact answer by that share of the ray-bundle weight on
 """
 
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -147,6 +151,30 @@ def test_guards_of_the_weights():
     w = prefix_weight(np.array([1.0, 0.0, 1.0, 2.0]), np.array([0.0, 1.0, 1.0, 1.0]), 3.0,
                       np.array([0.0, 1.0, 0.0, 2.0]))
     assert w.tolist() == [1.0, 0.0, 1.0, 0.25]
+
+
+_FRESH_CACHE_SCRIPT = """
+import sys
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+from renderer.kernels.combined import _seed_weight
+scratch = (np.zeros((2, 1, 1)), np.zeros((1, 1)), np.zeros(2), np.zeros(1, dtype=np.int64), np.zeros((2, 1)))
+print(_seed_weight(1.0, 3.0, 2.0, 1.0, scratch))
+"""
+
+
+def test_the_seed_weight_compiles_first_in_a_fresh_process(tmp_path):
+    """The combined kernel (no reference counting) may be the first to compile the core's weights.
+
+    The core's ``seed_path_weights`` once allocated its scratch arrays: it compiled when a test
+    of the core had compiled it before, and failed for a user whose first render was
+    ``--technique combined --weights seed``. v_1 = 2 / 1 and v_2 = 1 / 3 give 6 / 7.
+    """
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", _FRESH_CACHE_SCRIPT, str(Path(__file__).parents[2])], env=env,
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert float(out.stdout.strip().splitlines()[-1]) == pytest.approx(6.0 / 7.0, rel=1e-12)
 
 
 def test_box_filter_is_the_neighbourhood_mean():
