@@ -253,11 +253,11 @@ def _camera(element: Element) -> Camera:
     except ValueError as exc:
         raise props.item("fov_axis").error(str(exc), "x, y, smaller, larger, diagonal") from None
 
-    matrix = np.eye(4) if to_world is None else parse_transform(to_world)
+    matrix = np.eye(4) if to_world is None else parse_transform(to_world).matrix
     lengths = np.linalg.norm(matrix[:3, :3], axis=0)
     axes = matrix[:3, :3] / lengths
     if not np.allclose(axes.T @ axes, np.eye(3), atol=1e-6) or np.ptp(lengths) > 1e-6 * lengths.max():
-        raise (to_world or element).error("the sensor's to_world must be rigid (lookat, rotate, translate, uniform scale)")
+        raise (to_world or element).error("the sensor's to_world must be rigid (lookat, rotate about a unit axis, translate, uniform scale)")
     return Camera(
         origin=np.ascontiguousarray(matrix[:3, 3]),
         left=np.ascontiguousarray(axes[:, 0]),

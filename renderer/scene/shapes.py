@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .transforms import transform_normals, transform_points
+from .transforms import Transform, transform_normals, transform_points
 
 
 class TriangleMesh(NamedTuple):
@@ -83,16 +83,16 @@ def smooth_vertex_normals(positions: np.ndarray, triangles: np.ndarray) -> np.nd
     return unit
 
 
-def transformed(mesh: TriangleMesh, matrix: np.ndarray) -> TriangleMesh:
-    """The mesh mapped by ``matrix``: points by M, normals by its inverse transpose.
+def transformed(mesh: TriangleMesh, transform: Transform) -> TriangleMesh:
+    """The mesh mapped by ``transform``: points by its matrix M, normals by its normals' matrix.
 
     A mirroring transform (negative determinant) would turn counter-clockwise triangles
     clockwise; their winding is reversed so that the geometric normal keeps pointing to
     the side of the (transformed) shading normals, as Mitsuba's rectangle normal does.
     """
-    positions = transform_points(matrix, mesh.positions)
-    normals = transform_normals(matrix, mesh.normals)
+    positions = transform_points(transform.matrix, mesh.positions)
+    normals = transform_normals(transform.normal_matrix, mesh.normals)
     triangles = mesh.triangles
-    if np.linalg.det(matrix[:3, :3]) < 0.0:
+    if np.linalg.det(transform.matrix[:3, :3]) < 0.0:
         triangles = triangles[:, ::-1]
     return TriangleMesh(positions, normals, np.ascontiguousarray(triangles, dtype=np.int32))

@@ -9,7 +9,7 @@ from renderer.scene import SceneError, load_scene
 from renderer.scene.builtin import NAMES, load_builtin, reference, scene_path
 from renderer.scene.model import BLEND, CONDUCTOR, DIFFUSE, ROUGH_CONDUCTOR
 from renderer.scene.shapes import cube, face_normals, rectangle
-from renderer.scene.transforms import lookat, rotation, transform_normals, transform_points
+from renderer.scene.transforms import inverse_transpose, lookat, rotation, transform_normals, transform_points
 
 SENSOR = """
     <sensor type="perspective">
@@ -150,6 +150,29 @@ def test_rotate_z_about_x_gives_minus_y():
     np.testing.assert_allclose(transform_points(rotation([0, 0, 1], 90), np.array([[1.0, 0, 0]])), [[0, 1, 0]], atol=1e-15)
 
 
+def test_rotate_uses_the_axis_as_given_like_mitsuba():
+    # Mitsuba 3.9.1: ScalarTransform4f().rotate([1, 1, 0], 35).matrix (float32), and the parser's
+    # <rotate x="1" y="1" angle="35"/> gives the same: the axis is not normalised
+    mitsuba = [[1.0, 0.18084794, 0.57357645], [0.18084794, 1.0, -0.57357645], [-0.57357645, 0.57357645, 0.81915206]]
+    np.testing.assert_allclose(rotation([1, 1, 0], 35)[:3, :3], mitsuba, atol=1e-7)
+    unit = rotation(np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0), 35)[:3, :3]
+    np.testing.assert_allclose(unit @ unit.T, np.eye(3), atol=1e-15)
+
+
+def test_normals_after_a_rotation_about_a_longer_axis_are_mitsubas(tmp_path):
+    # Mitsuba keeps the rotation matrix itself as the operation's inverse transpose; with an axis
+    # of length sqrt(2) that is not the exact one. Mitsuba 3.9.1 loads this OBJ's normal (0, 1, 0) as
+    # (0.15497923, 0.85695875, 0.4915313) (scalar_rgb, read back with mi.traverse).
+    (tmp_path / "facet.obj").write_text("v 0 0 0\nv 0 0 1\nv 1 0 0\nvn 0 1 0\nf 1//1 2//1 3//1\n")
+    body = """<shape type="obj"><string name="filename" value="facet.obj"/><bsdf type="diffuse"/>
+        <transform name="to_world"><scale x="0.7" y="0.45" z="0.5"/><rotate x="1" y="1" z="0" angle="35"/></transform></shape>"""
+    normals = load(tmp_path, body).mesh.normals
+    np.testing.assert_allclose(normals, np.tile([0.15497923, 0.85695875, 0.4915313], (3, 1)), atol=1e-6)
+    matrix = rotation([1, 1, 0], 35) @ np.diag([0.7, 0.45, 0.5, 1.0])
+    exact = transform_normals(inverse_transpose(matrix), np.array([[0.0, 1.0, 0.0]]))
+    assert np.abs(exact - normals[:1]).max() > 0.01  # the exact inverse transpose would differ
+
+
 def test_transform_operations_apply_in_document_order(tmp_path):
     body = """<shape type="rectangle"><bsdf type="diffuse"/><transform name="to_world">
         <scale x="2" y="3" z="1"/><rotate z="1" angle="90"/><translate x="10" y="0" z="0"/>
@@ -204,7 +227,7 @@ def test_normals_map_by_inverse_transpose():
     tangent = np.array([[1.0, -1.0, 0.0]])
     normal = np.array([[1.0, 1.0, 0.0]]) / np.sqrt(2)
     mapped_tangent = transform_points(matrix, tangent) - transform_points(matrix, np.zeros((1, 3)))
-    mapped_normal = transform_normals(matrix, normal)
+    mapped_normal = transform_normals(inverse_transpose(matrix), normal)
     assert abs(float(np.sum(mapped_tangent * mapped_normal))) < 1e-12
     assert np.linalg.norm(mapped_normal) == pytest.approx(1.0)
     naive = normal @ matrix[:3, :3].T  # mapping the normal like a vector breaks orthogonality
@@ -483,7 +506,8 @@ def test_error_transform_operations(tmp_path):
     expect_error(tmp_path, shape('<matrix value="1 0 0 0"/>'), "matrix", "expected 9 or 16")
     expect_error(tmp_path, shape('<shear x="1"/>'), "shear", "unknown transform operation <shear>")
     expect_error(tmp_path, shape('<translate x="1" w="2"/>'), "translate", "unknown attribute 'w'")
-    expect_error(tmp_path, shape('<scale x="0"/>'), "<shape", "singular")
+    expect_error(tmp_path, shape('<scale x="0"/>'), "scale", "a scale of 0 makes the transform singular")
+    expect_error(tmp_path, shape('<matrix value="1 0 0  0 0 0  0 0 1"/>'), "matrix", "the matrix is singular")
 
 
 def test_error_inside_mesh_files_names_mesh_file_and_line(tmp_path):
