@@ -20,11 +20,17 @@ from .transforms import Transform, transform_normals, transform_points
 
 
 class TriangleMesh(NamedTuple):
-    """Vertices, unit vertex normals and CCW triangles of one shape."""
+    """Vertices, unit vertex normals and CCW triangles of one shape.
+
+    ``computed_normals`` marks normals that the mesh file did not give
+    (:func:`smooth_vertex_normals`): :func:`transformed` computes them again from the
+    transformed triangles, as Mitsuba 3 does.
+    """
 
     positions: np.ndarray  # [V, 3] float64
     normals: np.ndarray  # [V, 3] float64, unit
     triangles: np.ndarray  # [T, 3] int32
+    computed_normals: bool = False
 
 
 def rectangle() -> TriangleMesh:
@@ -89,8 +95,13 @@ def transformed(mesh: TriangleMesh, transform: Transform) -> TriangleMesh:
     A mirroring transform (negative determinant) would turn counter-clockwise triangles
     clockwise; their winding is reversed so that the geometric normal keeps pointing to
     the side of the (transformed) shading normals, as Mitsuba's rectangle normal does.
+    Normals the file did not give are instead computed again from the transformed
+    triangles, in their winding, which is what Mitsuba 3 renders: a mirrored mesh without
+    normals faces inwards (its one-sided BSDFs are black from outside).
     """
     positions = transform_points(transform.matrix, mesh.positions)
+    if mesh.computed_normals:
+        return TriangleMesh(positions, smooth_vertex_normals(positions, mesh.triangles), mesh.triangles, True)
     normals = transform_normals(transform.normal_matrix, mesh.normals)
     triangles = mesh.triangles
     if np.linalg.det(transform.matrix[:3, :3]) < 0.0:

@@ -8,7 +8,7 @@ import pytest
 from renderer.scene import SceneError, load_scene
 from renderer.scene.builtin import NAMES, load_builtin, reference, scene_path
 from renderer.scene.model import BLEND, CONDUCTOR, DIFFUSE, ROUGH_CONDUCTOR
-from renderer.scene.shapes import cube, face_normals, rectangle
+from renderer.scene.shapes import cube, face_normals, rectangle, smooth_vertex_normals
 from renderer.scene.transforms import inverse_transpose, lookat, rotation, transform_normals, transform_points
 
 SENSOR = """
@@ -242,6 +242,32 @@ def test_mirroring_transform_keeps_geometric_and_shading_normals_on_one_side(tmp
     centroid = mesh.positions[mesh.triangles].mean(axis=1)
     assert np.all(np.einsum("ij,ij->i", n_g, mesh.normals[mesh.triangles[:, 0]]) > 0)
     assert np.all(np.einsum("ij,ij->i", n_g, centroid) > 0)  # still outward
+
+
+_TETRAHEDRON = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+
+
+def test_normals_a_mesh_file_lacks_are_computed_after_the_transform(tmp_path):
+    # As in Mitsuba 3 (checked with mi.traverse on such scenes): from the transformed
+    # triangles in their own winding, so a mirrored mesh without normals faces inwards
+    (tmp_path / "tetrahedron.obj").write_text(_TETRAHEDRON)
+
+    def mesh(scale):
+        body = f"""<shape type="obj"><string name="filename" value="tetrahedron.obj"/><bsdf type="diffuse"/>
+            <transform name="to_world"><scale {scale}/></transform></shape>"""
+        return load(tmp_path, body).mesh
+
+    stretched = mesh('x="3" y="1" z="0.5"')
+    after = smooth_vertex_normals(stretched.positions, stretched.triangles)
+    np.testing.assert_allclose(stretched.normals, after, atol=1e-12)
+    object_space = smooth_vertex_normals(stretched.positions / [3.0, 1.0, 0.5], stretched.triangles)
+    before = transform_normals(inverse_transpose(np.diag([3.0, 1.0, 0.5, 1.0])), object_space)
+    assert np.abs(before - after).max() > 0.01  # the angles change with the stretch
+    mirrored = mesh('x="-1" y="1" z="1"')
+    n_g = face_normals(mirrored.positions, mirrored.triangles)
+    outward = mirrored.positions[mirrored.triangles].mean(axis=1) - mirrored.positions.mean(axis=0)
+    assert np.all(np.einsum("ij,ij->i", n_g, outward) < 0)  # inwards, as Mitsuba has it
+    assert np.all(np.einsum("ij,ij->i", n_g, mirrored.normals[mirrored.triangles[:, 0]]) > 0)
 
 
 def test_shapes_rectangle_and_cube():
