@@ -221,7 +221,10 @@ class RayBundleIteration:
     Parameters
     ----------
     kernel_scene
-        The scene as :func:`renderer.kernels.data.prepare_scene` gives it.
+        The scene as :func:`renderer.kernels.data.prepare_scene` gives it. Its ``max_depth``
+        must be -1: the iteration carries light of every path length in one state, so a
+        bounded path length would need a state per bounce; a bounded scene is refused
+        rather than rendered with paths it excludes.
     patches
         Target patch count (default 25,000), or a ready :class:`renderer.patches.Patches`.
     max_edge
@@ -285,6 +288,10 @@ class RayBundleIteration:
                  first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, first_shot_patch: int = DEFAULT_FIRST_SHOT_PATCH,
                  seed: int = 0):
         start = time.perf_counter()
+        if kernel_scene.max_depth >= 0:
+            raise ValueError(f"ray bundles carry paths of every length, but the scene's <integrator> has "
+                             f"max_depth {kernel_scene.max_depth}: set max_depth to -1 (unbounded, Mitsuba's "
+                             f"default) or render it with --technique path or bdpt, which keep the bound")
         self.kernel_scene = kernel_scene
         self.eye_spp = _positive_int("eye_spp", eye_spp)
         if gather not in GATHERS:

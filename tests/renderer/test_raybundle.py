@@ -23,6 +23,7 @@ from renderer.kernels.raybundle import (
     transfer_line,
 )
 from renderer.raybundle import GATHERS, RayBundleIteration, iteration_direction
+from renderer.render import render
 from renderer.scene.builtin import load_builtin, reference
 from renderer.scene.model import ROUGH_CONDUCTOR
 from tests.renderer.raybundle_scenes import ALBEDO, LE, box_quads, enclosure, one_thread, scene_of_quads  # noqa: F401 (fixture)
@@ -378,3 +379,13 @@ def test_bad_options_name_the_parameter():
                         ("gather", "final"), ("emission_spp", -1), ("chains", 4)):
         with pytest.raises(ValueError, match=name):
             RayBundleIteration(kernel_scene, **{name: value})
+
+
+def test_a_bounded_path_length_is_refused_not_rendered_wrong():
+    # the iteration's one state holds light of every path length; a scene with max_depth 4
+    # would come out with the longer paths that its <integrator> excludes
+    kernel_scene, _ = prepare_scene(enclosure()._replace(max_depth=4))
+    with pytest.raises(ValueError, match="max_depth 4"):
+        RayBundleIteration(kernel_scene, patches=12, lines=2)
+    with pytest.raises(ValueError, match="max_depth 4"):
+        render(enclosure()._replace(max_depth=4), technique="combined", spp=1, progress=False)
