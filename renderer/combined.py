@@ -269,7 +269,7 @@ class CombinedRenderer:
 
     def __init__(self, kernel_scene: KernelScene, seed: int = 0, weights: str = "prefix",
                  objective: str = "relative", pilot_spp: int = 8, pilot_iterations: int = 64, min_spp: int | None = None,
-                 bdpt_heuristic: str = "power", patches: int = 25_000, lines: int | None = None, eye_spp: int = DEFAULT_EYE_SPP,
+                 bdpt_heuristic: str = "power", patches: int | None = None, lines: int | None = None, eye_spp: int = DEFAULT_EYE_SPP,
                  burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 16, pool_specular: int = 16,
                  cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,

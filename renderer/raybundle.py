@@ -226,7 +226,9 @@ class RayBundleIteration:
         bounded path length would need a state per bounce; a bounded scene is refused
         rather than rendered with paths it excludes.
     patches
-        Target patch count (default 25,000), or a ready :class:`renderer.patches.Patches`.
+        Target patch count, at least one per triangle, or a ready
+        :class:`renderer.patches.Patches`; by default 25,000 or the triangle count, whichever
+        is larger (a mesh finer than 25,000 patches keeps its triangles as patches).
     max_edge
         Subdivide by longest patch edge instead of by count (scene units).
     lines
@@ -280,7 +282,7 @@ class RayBundleIteration:
         Seeds the directions, grid shifts and eye jitter.
     """
 
-    def __init__(self, kernel_scene: KernelScene, patches: int | Patches = DEFAULT_PATCHES,
+    def __init__(self, kernel_scene: KernelScene, patches: int | Patches | None = None,
                  max_edge: float | None = None, lines: int | None = None, eye_spp: int = DEFAULT_EYE_SPP,
                  eye_per_iteration: int | None = None, gather: str = "ray", emission_spp: int = DEFAULT_EMISSION_SPP,
                  chains: int = DEFAULT_CHAINS, burn_in: int = DEFAULT_BURN_IN, incoming_terms: bool = False,
@@ -322,7 +324,13 @@ class RayBundleIteration:
         elif max_edge is not None:
             self.patches = subdivide(kernel_scene.mesh, max_edge=max_edge)
         else:
-            self.patches = subdivide(kernel_scene.mesh, target_patches=_positive_int("patches", patches))
+            n_triangles = len(kernel_scene.mesh.triangles)
+            if patches is None:
+                patches = max(DEFAULT_PATCHES, n_triangles)
+            elif _positive_int("patches", patches) < n_triangles:
+                raise ValueError(f"patches: expected at least one patch per triangle ({n_triangles} triangles), "
+                                 f"got {patches!r}")
+            self.patches = subdivide(kernel_scene.mesh, target_patches=int(patches))
         if first_shot not in (True, False):  # 1 / 0 accepted, as the command line's --option gives them
             raise ValueError(f"first_shot: expected True or False, got {first_shot!r}")
         self.first_shot = bool(first_shot)

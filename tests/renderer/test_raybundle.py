@@ -389,3 +389,17 @@ def test_a_bounded_path_length_is_refused_not_rendered_wrong():
         RayBundleIteration(kernel_scene, patches=12, lines=2)
     with pytest.raises(ValueError, match="max_depth 4"):
         render(enclosure()._replace(max_depth=4), technique="combined", spp=1, progress=False)
+
+
+def test_a_mesh_finer_than_the_default_patch_count_keeps_a_patch_per_triangle(monkeypatch):
+    # the default is 25,000 patches or the triangle count, whichever is larger: a scene of
+    # more triangles once failed in every ray-bundle technique for want of a patch count
+    import renderer.raybundle as raybundle
+
+    kernel_scene, _ = prepare_scene(enclosure())
+    n_triangles = len(kernel_scene.mesh.triangles)
+    monkeypatch.setattr(raybundle, "DEFAULT_PATCHES", n_triangles // 2)
+    engine = RayBundleIteration(kernel_scene, lines=2, eye_spp=1, burn_in=0)
+    assert engine.patches.n_patches >= n_triangles
+    with pytest.raises(ValueError, match=f"patches: expected at least one patch per triangle \\({n_triangles}"):
+        RayBundleIteration(kernel_scene, patches=n_triangles - 1, lines=2)
