@@ -56,7 +56,7 @@ def rotation(axis, angle_deg: float) -> np.ndarray:
     """Mitsuba 3's rotation by ``angle_deg`` degrees about ``axis``: cos I + (1 - cos) a a^T + sin [a]x.
 
     Right-handed. The axis is used as given, as Mitsuba 3 uses it (it does not normalise
-    it): a unit axis gives a rotation, any other a rotation mixed with a scale, the matrix
+    it): a unit axis gives a rotation, any other a rotation mixed with a scale and shear, the matrix
     Mitsuba renders from the same file.
     """
     a = np.asarray(axis, dtype=np.float64)
