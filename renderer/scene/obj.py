@@ -78,7 +78,8 @@ def load_obj(path: str | os.PathLike) -> TriangleMesh:
         mesh_normals = np.array(normals, dtype=np.float64)[index[:, 1]]
         mesh_normals /= np.linalg.norm(mesh_normals, axis=1, keepdims=True)
         return TriangleMesh(mesh_positions, mesh_normals, mesh_triangles)
-    return TriangleMesh(mesh_positions, smooth_vertex_normals(mesh_positions, mesh_triangles), mesh_triangles, True)
+    return TriangleMesh(mesh_positions, smooth_vertex_normals(mesh_positions, mesh_triangles), mesh_triangles,
+                        computed_normals=True)
 
 
 def _vector(words: list[str], path: str, number: int, keyword: str) -> tuple[float, float, float]:

@@ -217,8 +217,8 @@ def _mesh(columns: dict, elements: list[_Element], path: str) -> TriangleMesh:
         raise SceneError(f"a face index is out of range (have {len(positions)} vertices)", path, face.line, "face")
     if not np.all(np.isfinite(positions)):
         raise SceneError("non-finite vertex position", path, vertex.line, "vertex")
-    computed = not {"nx", "ny", "nz"} <= names
-    if not computed:
+    normals_given = {"nx", "ny", "nz"} <= names
+    if normals_given:
         normals = np.stack([columns["vertex", axis] for axis in ("nx", "ny", "nz")], axis=1)
         length = np.linalg.norm(normals, axis=1, keepdims=True)
         if not np.all(np.isfinite(length)) or np.any(length == 0.0):
@@ -229,7 +229,7 @@ def _mesh(columns: dict, elements: list[_Element], path: str) -> TriangleMesh:
         normals = smooth_vertex_normals(positions, triangles)
     if not len(triangles):
         raise SceneError("the PLY file has no faces", path, face.line, "face")
-    return TriangleMesh(positions, normals, triangles, computed)
+    return TriangleMesh(positions, normals, triangles, computed_normals=not normals_given)
 
 
 def _fans(faces, path: str, line: int) -> np.ndarray:

@@ -101,7 +101,8 @@ def transformed(mesh: TriangleMesh, transform: Transform) -> TriangleMesh:
     """
     positions = transform_points(transform.matrix, mesh.positions)
     if mesh.computed_normals:
-        return TriangleMesh(positions, smooth_vertex_normals(positions, mesh.triangles), mesh.triangles, True)
+        return TriangleMesh(positions, smooth_vertex_normals(positions, mesh.triangles), mesh.triangles,
+                            computed_normals=True)
     normals = transform_normals(transform.normal_matrix, mesh.normals)
     triangles = mesh.triangles
     if np.linalg.det(transform.matrix[:3, :3]) < 0.0:
