@@ -15,7 +15,9 @@ normals, ``fov_axis="x"`` and a rectangle light. The scenes in ``tests/renderer/
   mesh, a mirrored OBJ without normals (Mitsuba computes its normals after the transform,
   so it faces inwards and renders black), an OBJ emitter, ``max_depth`` 3, ``rr_depth`` 2.
 
-The criteria and their false-failure rates are those of ``test_path_reference.py``. The
+BDPT (its light-tracing strategies meet the camera model, film shape and ``fov_axis``
+from the other side) is held to the same criteria at a quarter of the samples. The
+criteria and their false-failure rates are those of ``test_path_reference.py``. The
 loader's behaviour before this check existed fails it: with the rotation axis normalised
 (``transforms``) or the mirrored mesh's computed normals outward (``mirrored-meshes``).
 """
@@ -39,8 +41,9 @@ FEATURES = Path(__file__).parent / "features"
 SCENES = {"transforms": (1024, 21), "camera-and-emitters": (1024, 22), "mirrored-meshes": (1024, 23)}
 
 
-def check(name, scene, seed):
-    result = render(scene, spp=max(1, round(SCENES[name][0] * long_scale())), seed=seed, progress=False)
+def check(name, scene, seed, technique="path", share=1.0):
+    spp = max(1, round(SCENES[name][0] * share * long_scale()))
+    result = render(scene, technique=technique, spp=spp, seed=seed, progress=False)
     assert result.bad_samples == 0
     meta = json.loads((FEATURES / name / "meta.json").read_text())
     reference = np.load(FEATURES / name / "reference.npy")
@@ -51,6 +54,14 @@ def check(name, scene, seed):
 @pytest.mark.parametrize("name", list(SCENES))
 def test_path_tracer_matches_mitsuba_on_the_feature_scenes(name):
     comparison = check(name, load_scene(FEATURES / name / "scene.xml"), SCENES[name][1])
+    print(f"{name}: {comparison.message}")
+    assert comparison.passed, f"{name}: {comparison.message}"
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("name", list(SCENES))
+def test_bdpt_matches_mitsuba_on_the_feature_scenes(name):
+    comparison = check(name, load_scene(FEATURES / name / "scene.xml"), SCENES[name][1] + 10, "bdpt", 0.25)
     print(f"{name}: {comparison.message}")
     assert comparison.passed, f"{name}: {comparison.message}"
 
