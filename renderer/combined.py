@@ -517,17 +517,20 @@ class CombinedRenderer:
     # -- 3. main run ----------------------------------------------------------------------
 
     def _target_counts(self, rounds: float) -> tuple[np.ndarray, int]:
-        """Counts after ``rounds`` rounds: ``max(min_spp, floor(rounds n_p + u_p))`` and ``round(rounds M)``.
+        """Counts after ``rounds`` rounds: ``max(min_spp, floor(rounds n_p + u_p))`` and ``max(1, round(rounds M))``.
 
         ``u_p`` in [0, 1) is a fixed offset per pixel (a golden-ratio sequence over the pixel
         index), so that pixels of similar rates do not all get their next sample in the same
         round (which made a round's cost jump). A pixel the ray bundles have no precision for
-        always gets a BDPT sample.
+        always gets a BDPT sample, and the chain at least one iteration, so that no pixel is
+        left without either: a plan of almost no iterations (an iteration that changes
+        nothing, as with a bound of two segments, has no variance) once rounded to none, and
+        the pixels without BDPT samples lost their smooth part.
         """
         plan = self.planned
         least = np.where(plan.precision_bundles > 0, self.min_spp, max(self.min_spp, 1))
         bdpt = np.maximum(least, np.floor(rounds * plan.bdpt_rate + self._dither)).astype(np.int64)
-        return bdpt, int(math.floor(rounds * plan.iterations_rate + 0.5))
+        return bdpt, max(1, int(math.floor(rounds * plan.iterations_rate + 0.5)))
 
     def run_rounds(self, n: float = 1) -> None:
         """Run ``n`` more rounds of the main run (pilot and plan first if not done); ``n`` may be a fraction."""

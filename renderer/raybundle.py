@@ -221,10 +221,9 @@ class RayBundleIteration:
     Parameters
     ----------
     kernel_scene
-        The scene as :func:`renderer.kernels.data.prepare_scene` gives it. Its ``max_depth``
-        must be -1: the iteration carries light of every path length in one state, so a
-        bounded path length would need a state per bounce; a bounded scene is refused
-        rather than rendered with paths it excludes.
+        The scene as :func:`renderer.kernels.data.prepare_scene` gives it. A bounded
+        ``max_depth`` keeps one state layer per reflection (:attr:`layers`,
+        docs/raybundle.md, *A bounded path length*); ``incoming_terms`` need ``max_depth`` -1.
     patches
         Target patch count, at least one per triangle, or a ready
         :class:`renderer.patches.Patches`; by default 25,000 or the triangle count, whichever
@@ -290,10 +289,9 @@ class RayBundleIteration:
                  first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, first_shot_patch: int = DEFAULT_FIRST_SHOT_PATCH,
                  seed: int = 0):
         start = time.perf_counter()
-        if kernel_scene.max_depth >= 0:
-            raise ValueError(f"ray bundles carry paths of every length, but the scene's <integrator> has "
-                             f"max_depth {kernel_scene.max_depth}: set max_depth to -1 (unbounded, Mitsuba's "
-                             f"default) or render it with --technique path or bdpt, which keep the bound")
+        if kernel_scene.max_depth >= 0 and incoming_terms:
+            raise ValueError(f"incoming_terms (the seed weighting's ray-bundle terms): expected a scene with "
+                             f"max_depth -1, the scene's <integrator> has max_depth {kernel_scene.max_depth}")
         self.kernel_scene = kernel_scene
         self.eye_spp = _positive_int("eye_spp", eye_spp)
         if gather not in GATHERS:
@@ -337,21 +335,32 @@ class RayBundleIteration:
         first_shot_eye = _positive_int("first_shot_eye", first_shot_eye) if self.first_shot else 0
         first_shot_eye = -(-first_shot_eye // self.eye_spp)  # per eye sample, rounded up
         first_shot_patch = _positive_int("first_shot_patch", first_shot_patch) if self.first_shot else 0
+        # A bounded path length keeps one state layer per reflection since the source (None: one
+        # state for every length); a path gathered from layer j has j + 2 segments, the first
+        # shot's source being layer 1 and the emission layer 0.
+        max_depth = kernel_scene.max_depth
+        self.layers = None if max_depth < 0 else max(0, max_depth - 1 - int(self.first_shot))
+        self.burn_in = max(self.burn_in, self.layers or 0)  # every layer filled before the average
         self.bundle = bundle_data(kernel_scene, self.patches)
         self.lines = default_lines(self.patches, self.bundle.radius) if lines is None else _positive_int("lines", lines)
         self.eye = eye_samples(kernel_scene, self.bundle, self.eye_spp, self.seed, first_shot_eye)
         self.source = patch_light_samples(kernel_scene, self.bundle, first_shot_patch, self.seed)
-        self.n_channels = ALL_CHANNELS if incoming_terms else RADIANCE_CHANNELS
+        if 0 <= max_depth < 2:  # no room for the direct light at the eye (two segments)
+            self.eye.direct[:] = 0.0
+        self.n_channels = ALL_CHANNELS if incoming_terms else RADIANCE_CHANNELS * max(1, self.layers or 1)
         n_patches, n_vertices = self.patches.n_patches, self.patches.n_vertices
         self.states = [np.zeros((n_patches, 2, self.n_channels)) for _ in range(self.chains)]
         self.flux = np.zeros_like(self.states[0])
         self.scratch = new_transfer_scratch(n_patches, self.n_channels)
-        self.density = np.zeros((n_vertices, 2, self.n_channels))  # the Gouraud vertex values the gather reads
+        # the Gouraud vertex values the gather reads (of the layers' sum, with layers)
+        self.density = np.zeros((n_vertices, 2, ALL_CHANNELS if incoming_terms else RADIANCE_CHANNELS))
         cam = kernel_scene.camera
         self.width, self.height = cam.width, cam.height
         self.emission = np.zeros((self.width * self.height, 3))  # the emission seen directly, if apart
         self.emission_variance = np.zeros_like(self.emission)
-        if self.emission_spp > 0:
+        if max_depth == 0:  # not even the emitters seen directly
+            self.eye.emission[:] = 0.0
+        elif self.emission_spp > 0:
             emission_image(kernel_scene, self.emission_spp, np.uint64(self.seed), self.emission, self.emission_variance)
         self._frame = np.zeros((self.width * self.height, 3))
         self.total = np.zeros((self.height, self.width, 3))
@@ -359,11 +368,12 @@ class RayBundleIteration:
         self.iterations = 0  # iterations in the running average
         self.steps = 0  # iterations run, burn-in included
         self.lines_cast = 0
-        self.escaped_power = 0.0  # RGB power that left through the lines' ends, summed
+        self.escaped_power = 0.0  # RGB power that left through the lines' ends, summed (layer 0 only, with layers)
         self.directions = [iteration_direction(self.seed, c, self.chains)[0] for c in range(self.chains)]
         _, self.shift_x, self.shift_y = iteration_direction(self.seed, 0, self.chains)
-        for state, d in zip(self.states, self.directions):
-            bundle_reflect(kernel_scene, self.bundle, self.source, self.flux, d, d, state)
+        if self.layers != 0:
+            for state, d in zip(self.states, self.directions):
+                bundle_reflect(kernel_scene, self.bundle, self.source, self.flux, d, d, state, self.layers or 0)
         self.setup_seconds = time.perf_counter() - start
 
     @property
@@ -406,8 +416,16 @@ class RayBundleIteration:
             own = own + self.emission_variance.mean(axis=1).reshape(shape)
         return own
 
+    def _gathered(self, values: np.ndarray) -> np.ndarray:
+        """The state or flux the gather reads: with layers, their sum (every path within the bound)."""
+        if not self.layers or self.layers == 1:
+            return values
+        return values.reshape(values.shape[0], 2, self.layers, RADIANCE_CHANNELS).sum(axis=2)
+
     def _transfer(self) -> None:
-        """Step 1: transfer the state along this iteration's lines."""
+        """Step 1: transfer the state along this iteration's lines (none when the bound leaves no bounce)."""
+        if self.layers == 0:
+            return
         cast, escaped = bundle_transfer(self.kernel_scene.bvh, self.bundle, self.direction, self.lines,
                                         self.shift_x, self.shift_y, self.state, self.scratch, self.flux)
         self.lines_cast += int(cast)
@@ -416,16 +434,17 @@ class RayBundleIteration:
     def _vertex_values(self) -> None:
         """Step 2: the Gouraud vertex values the gather reads (none for the flat ray gather)."""
         if self.gather == "patch":
-            vertex_density(self.bundle, self.flux, self.density)
+            vertex_density(self.bundle, self._gathered(self.flux), self.density)
         elif self.gather == "ray":
-            vertex_state(self.bundle, self.state, self.density)
+            vertex_state(self.bundle, self._gathered(self.state), self.density)
 
     def _advance(self) -> None:
         """Step 4: draw the next direction and reflect the received flux towards it."""
         chain = self.steps % self.chains
         d_next = iteration_direction(self.seed, self.steps + self.chains, self.chains)[0]  # the chain's next step
-        bundle_reflect(self.kernel_scene, self.bundle, self.source, self.flux, self.directions[chain], d_next,
-                       self.states[chain])
+        if self.layers != 0:
+            bundle_reflect(self.kernel_scene, self.bundle, self.source, self.flux, self.directions[chain], d_next,
+                           self.states[chain], self.layers or 0)
         self.directions[chain] = d_next
         self.steps += 1
         _, self.shift_x, self.shift_y = iteration_direction(self.seed, self.steps, self.chains)
@@ -436,7 +455,8 @@ class RayBundleIteration:
         self._vertex_values()
         blocks = self.eye_spp // self.eye_per_iteration
         first = (self.steps % blocks) * self.eye_per_iteration
-        bundle_gather(self.kernel_scene, self.bundle, self.eye, self.eye_spp, first, self.eye_per_iteration, self.state,
+        bundle_gather(self.kernel_scene, self.bundle, self.eye, self.eye_spp, first, self.eye_per_iteration,
+                      self._gathered(self.state),
                       self.density, self.direction, GATHERS[self.gather], self.emission_spp == 0, self._frame)
         self._advance()
 

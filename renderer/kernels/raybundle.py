@@ -372,7 +372,7 @@ def _reflection(materials, m, n_g, n_s, to_viewer, from_light):
 
 
 @jit
-def bundle_reflect(scene, bundle, source, flux, d_in, d_out, state):
+def bundle_reflect(scene, bundle, source, flux, d_in, d_out, state, layers=0):
     """The next state: the source term plus the received flux reflected towards ``+-d_out``.
 
     ``flux`` arrived along ``+-d_in``; ``L_in = flux / (area cos_g)`` (docs/raybundle.md
@@ -380,32 +380,36 @@ def bundle_reflect(scene, bundle, source, flux, d_in, d_out, state):
     follow eq. 5.3. The source is the emission when ``source`` (the patches'
     :class:`renderer.kernels.firstshot.PatchLightSamples`) holds no samples, else the
     first-shot radiance reflected towards ``+-d_out`` (eq. 5.5). The back of a one-sided
-    material gets zero.
+    material gets zero. With ``layers > 0`` the state holds that many RGB layers, one per
+    number of reflections since the source (a bounded path length, docs/raybundle.md):
+    layer 0 gets the source and layer ``b`` the flux of layer ``b - 1`` reflected; the last
+    layer's flux, light that would go over the bound, is dropped.
     """
     _reflect_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
-        scene.max_depth, scene.rr_depth, bundle, source, flux, d_in, d_out, state)
+        scene.max_depth, scene.rr_depth, bundle, source, flux, d_in, d_out, state, layers)
 
 
 @parallel_jit
 def _reflect_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, source, flux, d_in,
-                      d_out, state):
+                      d_out, state, layers):
     # numba's parallel loops take flat tuples only: the scene is rebuilt once per block
     n = state.shape[0]
     for block in prange(_n_blocks(n)):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        _reflect_block(scene, bundle, source, flux, d_in, d_out, state, block * BLOCK, min(n, (block + 1) * BLOCK))
+        _reflect_block(scene, bundle, source, flux, d_in, d_out, state, layers, block * BLOCK,
+                       min(n, (block + 1) * BLOCK))
 
 
 @jit_noalloc
-def _reflect_block(scene, bundle, source, flux, d_in, d_out, state, lo, hi):
+def _reflect_block(scene, bundle, source, flux, d_in, d_out, state, layers, lo, hi):
     """Patches ``lo .. hi - 1`` of :func:`bundle_reflect`: one call per block, outside the
     parallel loop, so that :func:`_reflect_patch` is inlined (see :func:`_gather_block`)."""
     for p in range(lo, hi):
-        _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, p)
+        _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, layers, p)
 
 
 @jit_inline
-def _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, p):
+def _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, layers, p):
     """Both sides of patch ``p`` in :func:`bundle_reflect`."""
     mesh, materials = scene.mesh, scene.materials
     n_channels = state.shape[2]
@@ -433,6 +437,13 @@ def _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, p):
         g = 0.0
         if cos_g > 0.0:
             g = cos_s / (cos_g * bundle.patch_area[p])
+        if layers > 0:
+            for c in range(RADIANCE_CHANNELS):
+                state[p, side, c] = le[c]
+            for b in range(1, layers):
+                for c in range(RADIANCE_CHANNELS):
+                    state[p, side, 3 * b + c] = TWO_PI * f[c] * g * flux[p, side, 3 * (b - 1) + c]
+            continue
         for c in range(RADIANCE_CHANNELS):
             state[p, side, c] = le[c] + TWO_PI * f[c] * g * flux[p, side, c]
             if n_channels == ALL_CHANNELS:

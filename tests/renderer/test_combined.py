@@ -26,6 +26,7 @@ from renderer.kernels.data import prepare_scene
 from renderer.render import render
 from tests.conftest import long_scale
 from tests.renderer.handmade import blend, conductor, diffuse, furnace, materials
+from tests.renderer.raybundle_scenes import ALBEDO, LE, enclosure
 
 FALSE_FAILURE = 1e-6
 RAY_BUNDLE_FLOOR = 0.005  # relative, the ray bundles' known-answer tolerance
@@ -277,3 +278,16 @@ def test_bias_estimate_is_gated_where_the_difference_is_noise_and_kept_where_it_
     # freedom there ask for 5.4 standard errors, and 0.3 is 4.2 of them
     assert np.all(np.delete(biased.ravel(), -1) > 0) and biased[-1, -1] == 0
     assert abs(biased.mean() - 0.09) < 0.01, biased.mean()
+
+
+def test_a_bounded_path_length_is_kept_by_both_parts():
+    # max_depth 2 in the enclosure: LE (1 + ALBEDO); the unbounded LE / (1 - ALBEDO) is 4-17% more
+    scene = enclosure()._replace(max_depth=2)
+    scene = scene._replace(camera=scene.camera._replace(width=64, height=64, fov_x=math.radians(120.0)))
+    result = render(scene, technique="combined", spp=8, seed=1, progress=False, patches=48)
+    expected = LE * (1.0 + ALBEDO)
+    mean = result.image.mean(axis=(0, 1))
+    stderr = np.sqrt(result.variance.sum(axis=(0, 1))) / (64 * 64)
+    # the 2% tolerance is over 5 standard errors of the image mean (a false failure below 1e-6)
+    assert np.all(stderr < 0.004 * expected), stderr / expected
+    np.testing.assert_allclose(mean, expected, rtol=0.02)

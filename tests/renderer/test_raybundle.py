@@ -23,7 +23,6 @@ from renderer.kernels.raybundle import (
     transfer_line,
 )
 from renderer.raybundle import GATHERS, RayBundleIteration, iteration_direction
-from renderer.render import render
 from renderer.scene.builtin import load_builtin, reference
 from renderer.scene.model import ROUGH_CONDUCTOR
 from tests.renderer.raybundle_scenes import ALBEDO, LE, box_quads, enclosure, one_thread, scene_of_quads  # noqa: F401 (fixture)
@@ -381,14 +380,33 @@ def test_bad_options_name_the_parameter():
             RayBundleIteration(kernel_scene, **{name: value})
 
 
-def test_a_bounded_path_length_is_refused_not_rendered_wrong():
-    # the iteration's one state holds light of every path length; a scene with max_depth 4
-    # would come out with the longer paths that its <integrator> excludes
+@pytest.mark.parametrize("first_shot", [False, True])
+@pytest.mark.parametrize("max_depth", [1, 2, 3, 5])
+def test_a_bounded_path_length_converges_to_the_truncated_series(one_thread, max_depth, first_shot):
+    # paths of at most max_depth segments: LE (1 - ALBEDO^D) / (1 - ALBEDO) in the enclosure
+    scene = enclosure()._replace(max_depth=max_depth)
+    scene = scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0)))
+    engine = RayBundleIteration(prepare_scene(scene)[0], patches=12, lines=16, eye_spp=1, burn_in=0,
+                                first_shot=first_shot, seed=2)
+    batch, n_batches = 100, 40
+    means = []
+    for _ in range(n_batches):
+        before = engine.total.mean(axis=(0, 1))
+        engine.iterate(batch)
+        means.append((engine.total.mean(axis=(0, 1)) - before) / batch)
+    means = np.array(means)
+    expected = LE * (1.0 - ALBEDO**max_depth) / (1.0 - ALBEDO)
+    stderr = means.std(axis=0, ddof=1) / math.sqrt(n_batches)
+    # As in the unbounded test: the 1% tolerance is over 5 standard errors (a false failure
+    # below 1e-6), and the burn-in (at least one step per layer) leaves no bias at all.
+    assert np.all(stderr < 0.002 * expected)
+    np.testing.assert_allclose(engine.image.mean(axis=(0, 1)), expected, rtol=0.01)
+
+
+def test_the_seed_terms_need_every_path_length():
     kernel_scene, _ = prepare_scene(enclosure()._replace(max_depth=4))
     with pytest.raises(ValueError, match="max_depth 4"):
-        RayBundleIteration(kernel_scene, patches=12, lines=2)
-    with pytest.raises(ValueError, match="max_depth 4"):
-        render(enclosure()._replace(max_depth=4), technique="combined", spp=1, progress=False)
+        RayBundleIteration(kernel_scene, patches=12, lines=2, incoming_terms=True)
 
 
 def test_a_mesh_finer_than_the_default_patch_count_keeps_a_patch_per_triangle(monkeypatch):
