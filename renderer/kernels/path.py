@@ -1,8 +1,8 @@
 """Unidirectional path tracer: next-event estimation plus BSDF sampling, power-heuristic MIS.
 
 One pixel sample follows a camera path ``x0 (camera), x1, x2, ...``; ``depth`` counts its
-segments (``max_depth = 1`` shows only directly visible emitters). At every vertex with a
-non-delta lobe a light point is sampled (NEE) and, independently, the BSDF is sampled to
+segments (``max_depth = 1`` shows only directly visible emitters, 0 nothing, as in
+Mitsuba). At every vertex with a non-delta lobe a light point is sampled (NEE) and, independently, the BSDF is sampled to
 extend the path; an emitter found by either strategy is weighted by the power heuristic of
 the two densities in solid angle, so each light path is counted once in expectation. From
 ``rr_depth`` segments on, Russian roulette continues with probability
@@ -127,7 +127,7 @@ def _vertex(scene, lanes, k, d, tri, t, b1, b2, stack):
     p, n_g, n_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
     wi_world = vec.neg(d)
     emitter = mesh.emitter[tri]
-    if emitter >= 0:
+    if emitter >= 0 and max_depth != 0:  # max_depth 0 allows no segment at all (Mitsuba: black)
         le = emitted(radiance, emitter, n_s, wi_world)
         if not vec.is_black(le):
             weight = 1.0

@@ -44,6 +44,8 @@ def test_max_depth_truncates_the_neumann_series():
         assert_mean_is(result, sum(0.5**k for k in range(depth)))
     exact = render(furnace(albedo=0.5)._replace(max_depth=1), spp=4, progress=False)
     assert np.array_equal(exact.image, np.ones_like(exact.image))  # only emission: no noise
+    nothing = render(furnace(albedo=0.5)._replace(max_depth=0), spp=4, progress=False)
+    assert not nothing.image.any()  # no segment allowed: black, as in Mitsuba and BDPT
 
 
 def test_mirror_and_mixed_lobe_furnaces():
