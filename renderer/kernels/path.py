@@ -2,8 +2,8 @@
 
 One pixel sample follows a camera path ``x0 (camera), x1, x2, ...``; ``depth`` counts its
 segments (``max_depth = 1`` shows only directly visible emitters, 0 nothing, as in
-Mitsuba). At every vertex with a non-delta lobe a light point is sampled (NEE) and, independently, the BSDF is sampled to
-extend the path; an emitter found by either strategy is weighted by the power heuristic of
+Mitsuba). At every vertex with a non-delta lobe a light point is sampled (NEE) and,
+independently, the BSDF is sampled to extend the path; an emitter found by either strategy is weighted by the power heuristic of
 the two densities in solid angle, so each light path is counted once in expectation. From
 ``rr_depth`` segments on, Russian roulette continues with probability
 ``q = min(max(throughput), 0.95)`` and divides the throughput by ``q`` (as Mitsuba does).
