@@ -1,12 +1,12 @@
 """Unidirectional path tracer: next-event estimation plus BSDF sampling, power-heuristic MIS.
 
 One pixel sample follows a camera path ``x0 (camera), x1, x2, ...``; ``depth`` counts its
-segments (``max_depth = 1`` shows only directly visible emitters, 0 nothing, as in
-Mitsuba). At every vertex with a non-delta lobe a light point is sampled (NEE) and,
-independently, the BSDF is sampled to extend the path; an emitter found by either strategy is weighted by the power heuristic of
-the two densities in solid angle, so each light path is counted once in expectation. From
-``rr_depth`` segments on, Russian roulette continues with probability
-``q = min(max(throughput), 0.95)`` and divides the throughput by ``q`` (as Mitsuba does).
+segments (``max_depth = 1`` shows only directly visible emitters, 0 nothing, as in Mitsuba).
+At every vertex with a non-delta lobe a light point is sampled (NEE) and, independently, the
+BSDF is sampled to extend the path; an emitter found by either strategy is weighted by the
+power heuristic of the two densities in solid angle, so each light path is counted once in
+expectation. From ``rr_depth`` segments on, Russian roulette continues with probability ``q
+= min(max(throughput), 0.95)`` and divides the throughput by ``q`` (as Mitsuba does).
 
 Random dimensions of a sample: 0-1 pixel jitter, then per vertex ``DIMS_PER_VERTEX``
 numbers (light choice, light point 2, BSDF lobe, BSDF direction 2, roulette).
