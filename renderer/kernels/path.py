@@ -5,8 +5,8 @@ segments (``max_depth = 1`` shows only directly visible emitters, 0 nothing, as 
 At every vertex with a non-delta lobe a light point is sampled (NEE) and, independently, the
 BSDF is sampled to extend the path; an emitter found by either strategy is weighted by the
 power heuristic of the two densities in solid angle, so each light path is counted once in
-expectation. From ``rr_depth`` segments on, Russian roulette continues with probability ``q
-= min(max(throughput), 0.95)`` and divides the throughput by ``q`` (as Mitsuba does).
+expectation. From ``rr_depth`` segments on, Russian roulette continues with probability
+``q = min(max(throughput), 0.95)`` and divides the throughput by ``q`` (as Mitsuba does).
 
 Random dimensions of a sample: 0-1 pixel jitter, then per vertex ``DIMS_PER_VERTEX``
 numbers (light choice, light point 2, BSDF lobe, BSDF direction 2, roulette).
