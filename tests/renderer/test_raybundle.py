@@ -113,18 +113,23 @@ def test_reflection_of_a_uniform_field_scales_with_the_projected_area():
     assert np.all(next_state[:, 1] == 0.0)
 
 
-def test_enclosure_converges_to_the_known_answer_without_first_shot(one_thread):
-    scene = enclosure()
-    scene = scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0)))
-    kernel_scene, _ = prepare_scene(scene)
-    engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=48, first_shot=False, seed=1)
-    batch, n_batches = 200, 80
+def _batch_means(engine, batch, n_batches):
+    """The image's channel means over each of ``n_batches`` batches of ``batch`` iterations, [n_batches, 3]."""
     means = []
     for _ in range(n_batches):
         before = engine.total.mean(axis=(0, 1))
         engine.iterate(batch)
         means.append((engine.total.mean(axis=(0, 1)) - before) / batch)
-    means = np.array(means)
+    return np.array(means)
+
+
+def test_enclosure_converges_to_the_known_answer_without_first_shot(one_thread):
+    scene = enclosure()
+    scene = scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0)))
+    kernel_scene, _ = prepare_scene(scene)
+    engine = RayBundleIteration(kernel_scene, patches=12, lines=16, eye_spp=1, burn_in=48, first_shot=False, seed=1)
+    n_batches = 80
+    means = _batch_means(engine, 200, n_batches)
     expected = LE / (1.0 - ALBEDO)
     stderr = means.std(axis=0, ddof=1) / math.sqrt(n_batches)
     # Batches of 200 iterations are long against the chain's memory (ALBEDO^k), so their
@@ -388,13 +393,8 @@ def test_a_bounded_path_length_converges_to_the_truncated_series(one_thread, max
     scene = scene._replace(camera=scene.camera._replace(width=8, height=8, fov_x=math.radians(120.0)))
     engine = RayBundleIteration(prepare_scene(scene)[0], patches=12, lines=16, eye_spp=1, burn_in=0,
                                 first_shot=first_shot, seed=2)
-    batch, n_batches = 100, 40
-    means = []
-    for _ in range(n_batches):
-        before = engine.total.mean(axis=(0, 1))
-        engine.iterate(batch)
-        means.append((engine.total.mean(axis=(0, 1)) - before) / batch)
-    means = np.array(means)
+    n_batches = 40
+    means = _batch_means(engine, 100, n_batches)
     expected = LE * (1.0 - ALBEDO**max_depth) / (1.0 - ALBEDO)
     stderr = means.std(axis=0, ddof=1) / math.sqrt(n_batches)
     # As in the unbounded test: the 1% tolerance is over 5 standard errors (a false failure
