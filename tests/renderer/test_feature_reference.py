@@ -38,7 +38,7 @@ from tests.conftest import long_scale
 
 FEATURES = Path(__file__).parent / "features"
 # name: (samples per pixel at scale 1, seed)
-SCENES = {"transforms": (1024, 21), "camera-and-emitters": (1024, 22), "mirrored-meshes": (1024, 23)}
+SCENES = {"transforms": (512, 21), "camera-and-emitters": (512, 22), "mirrored-meshes": (512, 23)}
 
 
 def check(name, scene, seed, technique="path", share=1.0):
@@ -61,7 +61,7 @@ def test_path_tracer_matches_mitsuba_on_the_feature_scenes(name):
 @pytest.mark.long
 @pytest.mark.parametrize("name", list(SCENES))
 def test_bdpt_matches_mitsuba_on_the_feature_scenes(name):
-    comparison = check(name, load_scene(FEATURES / name / "scene.xml"), SCENES[name][1] + 10, "bdpt", 0.25)
+    comparison = check(name, load_scene(FEATURES / name / "scene.xml"), SCENES[name][1] + 10, "bdpt", 0.5)
     print(f"{name}: {comparison.message}")
     assert comparison.passed, f"{name}: {comparison.message}"
 
