@@ -418,7 +418,7 @@ class RayBundleIteration:
 
     def _gathered(self, values: np.ndarray) -> np.ndarray:
         """The state or flux the gather reads: with layers, their sum (every path within the bound)."""
-        if not self.layers or self.layers == 1:
+        if (self.layers or 0) <= 1:  # one state, or one layer: read as it is
             return values
         return values.reshape(values.shape[0], 2, self.layers, RADIANCE_CHANNELS).sum(axis=2)
 

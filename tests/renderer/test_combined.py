@@ -169,7 +169,8 @@ def test_the_seed_weight_compiles_first_in_a_fresh_process(tmp_path):
 
     The core's ``seed_path_weights`` once allocated its scratch arrays: it compiled when a test
     of the core had compiled it before, and failed for a user whose first render was
-    ``--technique combined --weights seed``. v_1 = 2 / 1 and v_2 = 1 / 3 give 6 / 7.
+    ``--technique combined`` (either weighting: the kernel holds both). v_1 = 2 / 1 and
+    v_2 = 1 / 3 give 6 / 7.
     """
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
     out = subprocess.run([sys.executable, "-c", _FRESH_CACHE_SCRIPT, str(Path(__file__).parents[2])], env=env,
