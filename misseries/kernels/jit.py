@@ -2,20 +2,53 @@
 
 ``cache=True`` keeps machine code on disk (``NUMBA_CACHE_DIR``), so only the first run after a
 change pays the compile time; ``fastmath`` stays off so that the non-finite guards hold.
+
+Kernels are :class:`TypeDispatcher` objects: numba's own dispatcher compiles a kernel called
+from another kernel once per *constant* an argument takes (``f(x, 0)`` and ``f(x, 1)`` are two
+compilations, typed ``Literal[int](0)`` and ``Literal[int](1)``, besides the one for ``int64``),
+and compilation is most of a first run's time.
 """
 
 from __future__ import annotations
 
-from numba import njit
+from numba.core import types
+from numba.core.registry import CPUDispatcher
+from numba.core.typing import templates
 
 _OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 
 
+class TypeDispatcher(CPUDispatcher):
+    """A CPU dispatcher that compiles one version per argument type, not per constant value.
+
+    A call from compiled code with a constant argument is typed with the constant's plain
+    type (``int64`` for ``Literal[int](0)``), so every call site of the same types shares one
+    compilation. (Kernels here never branch on the value of a constant argument at compile
+    time, which is what numba's literal versions are for.)
+    """
+
+    def get_call_template(self, args, kws):
+        pysig, args = self._compiler.fold_argument_types(args, kws)
+        if self._can_compile:
+            self.compile(tuple(types.unliteral(a) for a in args))
+        template = templates.make_concrete_template(f"CallTemplate({self.py_func.__name__})",
+                                                    key=self.py_func.__name__, signatures=self.nopython_signatures)
+        return template, pysig, args, {}
+
+
+def compile_kernel(function, cache: bool = True, **options) -> TypeDispatcher:
+    """``function`` as a nopython kernel with ``options`` (numba's target options), like ``njit``."""
+    kernel = TypeDispatcher(py_func=function, locals={}, targetoptions={"nopython": True, "boundscheck": None, **options})
+    if cache:
+        kernel.enable_caching()
+    return kernel
+
+
 def jit(function):
     """Compile ``function`` as a cached, GIL-free nopython kernel."""
-    return njit(**_OPTIONS)(function)
+    return compile_kernel(function, **_OPTIONS)
 
 
 def inline_jit(function):
     """Like :func:`jit`, and inlined into numba callers (no call or reference-count overhead)."""
-    return njit(inline="always", **_OPTIONS)(function)
+    return compile_kernel(function, inline="always", **_OPTIONS)

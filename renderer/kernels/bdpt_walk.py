@@ -107,7 +107,8 @@ def throughput(verts, k):
 
 @jit_inline
 def material(verts, k):
-    return int(verts[k, MAT])
+    """Material index of vertex ``k``, an int32 like the mesh's (one BSDF version for all callers)."""
+    return np.int32(verts[k, MAT])
 
 
 @jit_inline

@@ -182,7 +182,8 @@ def _combined_pass_parallel(mesh, materials, emitters, bvh, lights, camera_data,
     for b in prange(n_blocks):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera_data, max_depth, rr_depth)
         stack, cam, light, nee, ratios, ones = new_workspace()
-        first, end = block_pixels(b, n_blocks, width * camera_data.height)
+        # int64: a prange index is uint64 in the parallel code: one callee version, not two
+        first, end = block_pixels(np.int64(b), n_blocks, width * camera_data.height)
         mirror_cam = np.zeros(MAX_VERTICES, dtype=np.bool_)
         mirror_light = np.zeros(MAX_VERTICES, dtype=np.bool_)
         scratch = (np.zeros((2, 1, 1)), np.zeros((1, 1)), np.zeros(2), np.zeros(1, dtype=np.int64), np.zeros((2, 1)))

@@ -21,30 +21,33 @@ strides, ...): a call taking the whole scene copies about 180 machine words, abo
 50 ns, which is more than the work of a light sample. Kernels that take the scene and
 run at every path vertex, and the small steps of the BVH traversal, are inlined; the
 price is compile time at each caller, so the decorator stays on a few hot kernels.
+
+All four compile one version per argument type, not one per constant argument
+(:class:`misseries.kernels.jit.TypeDispatcher`).
 """
 
 from __future__ import annotations
 
-from numba import njit
+from misseries.kernels.jit import compile_kernel
 
 _OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 
 
 def jit(function):
     """Compile ``function`` as a cached, GIL-free nopython kernel."""
-    return njit(**_OPTIONS)(function)
+    return compile_kernel(function, **_OPTIONS)
 
 
 def jit_noalloc(function):
     """Compile ``function`` like :func:`jit` without reference counting (it must not allocate)."""
-    return njit(_nrt=False, **_OPTIONS)(function)
+    return compile_kernel(function, _nrt=False, **_OPTIONS)
 
 
 def jit_inline(function):
     """Compile ``function`` like :func:`jit_noalloc`, inlined into every caller by numba."""
-    return njit(_nrt=False, inline="always", **_OPTIONS)(function)
+    return compile_kernel(function, _nrt=False, inline="always", **_OPTIONS)
 
 
 def parallel_jit(function):
     """Compile ``function`` like :func:`jit`, with ``prange`` loops run in parallel."""
-    return njit(parallel=True, **_OPTIONS)(function)
+    return compile_kernel(function, parallel=True, **_OPTIONS)

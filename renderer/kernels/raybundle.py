@@ -227,8 +227,9 @@ def _transfer_parallel(bvh, bundle, d, resolution, shift_x, shift_y, state, chun
     cast = np.zeros(n_chunks, dtype=np.int64)
     escaped = np.zeros(n_chunks)
     for chunk in prange(n_chunks):
+        # int64: a prange index is uint64 in the parallel code: one callee version, not two
         _transfer_chunk(bvh, bundle, d, resolution, shift_x, shift_y, state, chunk_flux[chunk], touched[chunk],
-                        n_touched, marked[chunk], chunk, n_chunks, cast, escaped)
+                        n_touched, marked[chunk], np.int64(chunk), n_chunks, cast, escaped)
     return cast.sum(), escaped.sum()
 
 
@@ -372,7 +373,7 @@ def _reflection(materials, m, n_g, n_s, to_viewer, from_light):
 
 
 @jit
-def bundle_reflect(scene, bundle, source, flux, d_in, d_out, state, layers=0):
+def bundle_reflect(scene, bundle, source, flux, d_in, d_out, state, layers):
     """The next state: the source term plus the received flux reflected towards ``+-d_out``.
 
     ``flux`` arrived along ``+-d_in``; ``L_in = flux / (area cos_g)`` (docs/raybundle.md
@@ -380,8 +381,9 @@ def bundle_reflect(scene, bundle, source, flux, d_in, d_out, state, layers=0):
     follow eq. 5.3. The source is the emission when ``source`` (the patches'
     :class:`renderer.kernels.firstshot.PatchLightSamples`) holds no samples, else the
     first-shot radiance reflected towards ``+-d_out`` (eq. 5.5). The back of a one-sided
-    material gets zero. With ``layers > 0`` the state holds that many RGB layers, one per
-    number of reflections since the source (a bounded path length, docs/raybundle.md):
+    material gets zero. With ``layers`` 0 the state is one RGB radiance per patch side;
+    with ``layers > 0`` it holds that many RGB layers, one per number of reflections since
+    the source (a bounded path length, docs/raybundle.md):
     layer 0 gets the source and layer ``b`` the flux of layer ``b - 1`` reflected; the last
     layer's flux, light that would go over the bound, is dropped.
     """
@@ -707,7 +709,8 @@ def find_eye_samples(scene, bundle, eye_spp, seed, patch, triangle, side, vertex
 @parallel_jit
 def _eye_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, eye_spp, seed, patch,
                   triangle, side, vertex, vertex_weight, normal_g, normal_s, to_eye, emission, position):
-    for pixel in prange(camera.width * camera.height):
+    for index in prange(camera.width * camera.height):
+        pixel = np.int64(index)  # a prange index is uint64 in the parallel code: one callee version, not two
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
         stack = new_stack()
         for k in range(eye_spp):

@@ -102,7 +102,7 @@ def test_reflection_of_a_uniform_field_scales_with_the_projected_area():
     bundle_transfer(kernel_scene.bvh, engine.bundle, d, engine.lines, sx, sy, engine.state,
                     new_transfer_scratch(engine.patches.n_patches, engine.state.shape[2]), flux)
     next_state = np.zeros_like(engine.state)
-    bundle_reflect(kernel_scene, engine.bundle, engine.source, flux, d, iteration_direction(11, 1)[0], next_state)
+    bundle_reflect(kernel_scene, engine.bundle, engine.source, flux, d, iteration_direction(11, 1)[0], next_state, 0)
     # diffuse: L_out = Le + 2 albedo flux / area. Summed over the patches, the lines' two ends
     # see twice the box's projected area 4 |d|_1 out of its area 24, so the area-weighted
     # mean is Le + albedo L (2/3) |d|_1 (= Le + albedo L = L on average over directions);
@@ -199,14 +199,14 @@ def test_first_shot_source_has_the_expectation_of_the_plain_first_bounce(one_thr
         flux = np.zeros_like(emission)
         bundle_transfer(kernel_scene.bvh, plain.bundle, d, plain.lines, sx, sy, emission, plain.scratch, flux)
         reflected = np.zeros_like(emission)
-        bundle_reflect(kernel_scene, plain.bundle, plain.source, flux, d, d_out, reflected)
+        bundle_reflect(kernel_scene, plain.bundle, plain.source, flux, d, d_out, reflected, 0)
         bounces.append(_wall_means(plain, reflected - emission))
     sources = []
     for seed in range(120):
         first = RayBundleIteration(kernel_scene, patches=plain.patches, lines=2, eye_spp=1, burn_in=0,
                                    first_shot_patch=4, seed=seed)
         source = np.zeros_like(first.state)
-        bundle_reflect(kernel_scene, first.bundle, first.source, np.zeros_like(first.state), d_out, d_out, source)
+        bundle_reflect(kernel_scene, first.bundle, first.source, np.zeros_like(first.state), d_out, d_out, source, 0)
         sources.append(_wall_means(first, source))
     bounces, sources = np.array(bounces), np.array(sources)
     difference = bounces.mean(axis=0) - sources.mean(axis=0)
@@ -248,8 +248,8 @@ def test_first_shot_of_diffuse_patches_is_cached_and_equals_the_sum_over_its_sam
     for seed in range(4):
         d_in, d_out = iteration_direction(seed, 0)[0], iteration_direction(seed, 1)[0]
         cached, summed = np.zeros_like(engine.state), np.zeros_like(engine.state)
-        bundle_reflect(kernel_scene, engine.bundle, engine.source, flux, d_in, d_out, cached)
-        bundle_reflect(kernel_scene, engine.bundle, per_sample, flux, d_in, d_out, summed)
+        bundle_reflect(kernel_scene, engine.bundle, engine.source, flux, d_in, d_out, cached, 0)
+        bundle_reflect(kernel_scene, engine.bundle, per_sample, flux, d_in, d_out, summed, 0)
         assert summed[:, :, :3].max() > 0.0
         np.testing.assert_allclose(cached, summed, rtol=1e-12, atol=1e-300)
 
