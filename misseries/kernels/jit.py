@@ -38,7 +38,8 @@ class TypeDispatcher(CPUDispatcher):
 
 def compile_kernel(function, cache: bool = True, **options) -> TypeDispatcher:
     """``function`` as a nopython kernel with ``options`` (numba's target options), like ``njit``."""
-    kernel = TypeDispatcher(py_func=function, locals={}, targetoptions={"nopython": True, "boundscheck": None, **options})
+    options = {"nopython": True, "boundscheck": None, **options}
+    kernel = TypeDispatcher(py_func=function, locals={}, targetoptions=options)
     if cache:
         kernel.enable_caching()
     return kernel

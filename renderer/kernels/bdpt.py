@@ -413,7 +413,7 @@ def _render_pass_parallel(mesh, materials, emitters, bvh, lights, camera, max_de
     for b in prange(n_blocks):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
         stack, cam, light, nee, ratios, ones = new_workspace()
-        # int64: a prange index is uint64 in the parallel code: one callee version, not two
+        # np.int64: the prange index is uint64 in the parallel code, and the callee would compile twice
         first, end = block_pixels(np.int64(b), n_blocks, width * camera.height)
         splat = block_splats[b:b + 1]
         splat_weighted, splat_unweighted = debug_splat_weighted[b], debug_splat_unweighted[b]

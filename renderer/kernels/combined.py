@@ -182,7 +182,7 @@ def _combined_pass_parallel(mesh, materials, emitters, bvh, lights, camera_data,
     for b in prange(n_blocks):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera_data, max_depth, rr_depth)
         stack, cam, light, nee, ratios, ones = new_workspace()
-        # int64: a prange index is uint64 in the parallel code: one callee version, not two
+        # np.int64: the prange index is uint64 in the parallel code, and the callee would compile twice
         first, end = block_pixels(np.int64(b), n_blocks, width * camera_data.height)
         mirror_cam = np.zeros(MAX_VERTICES, dtype=np.bool_)
         mirror_light = np.zeros(MAX_VERTICES, dtype=np.bool_)

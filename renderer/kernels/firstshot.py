@@ -158,7 +158,7 @@ def _eye_first_shot_parallel(mesh, materials, emitters, bvh, lights, camera, max
     for s in prange(radiance.shape[0]):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
         stack = new_stack()
-        # int64: a prange index is uint64 in the parallel code: one callee version, not two
+        # np.int64: the prange index is uint64 in the parallel code, and the callee would compile twice
         _eye_sample_first_shot(scene, eye, n_samples, seed, np.int64(s), stack, radiance, incoming_rw,
                                incoming_rb)
 
@@ -231,7 +231,7 @@ def patch_first_shot(mesh, materials, emitters, bvh, lights, camera, max_depth, 
     for p in prange(direction.shape[0]):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
         stack = new_stack()
-        # int64: a prange index is uint64 in the parallel code: one callee version, not two
+        # np.int64: the prange index is uint64 in the parallel code, and the callee would compile twice
         _patch_samples(scene, bundle, seed, np.int64(p), stack, direction, le_over_pdf, pdf_w)
 
 
@@ -349,7 +349,7 @@ def _cache_parallel(mesh, materials, bundle, direction, le_over_pdf, pdf_w, lamb
         for side in range(2):
             for row in range(2):
                 wi = (0.0, 0.0, 1.0 if row == 0 else -1.0)
-                # int64: a prange index is uint64 in the parallel code: one callee version, not two
+                # np.int64: the prange index is uint64 in the parallel code, and the callee would compile twice
                 terms = _reflected_by_samples(materials, m, n_g, frame, side, wi, samples, np.int64(p))
                 for t in range(3):
                     for c in range(3):

@@ -227,7 +227,7 @@ def _transfer_parallel(bvh, bundle, d, resolution, shift_x, shift_y, state, chun
     cast = np.zeros(n_chunks, dtype=np.int64)
     escaped = np.zeros(n_chunks)
     for chunk in prange(n_chunks):
-        # int64: a prange index is uint64 in the parallel code: one callee version, not two
+        # np.int64: the prange index is uint64 in the parallel code, and the callee would compile twice
         _transfer_chunk(bvh, bundle, d, resolution, shift_x, shift_y, state, chunk_flux[chunk], touched[chunk],
                         n_touched, marked[chunk], np.int64(chunk), n_chunks, cast, escaped)
     return cast.sum(), escaped.sum()
@@ -710,7 +710,7 @@ def find_eye_samples(scene, bundle, eye_spp, seed, patch, triangle, side, vertex
 def _eye_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, eye_spp, seed, patch,
                   triangle, side, vertex, vertex_weight, normal_g, normal_s, to_eye, emission, position):
     for index in prange(camera.width * camera.height):
-        pixel = np.int64(index)  # a prange index is uint64 in the parallel code: one callee version, not two
+        pixel = np.int64(index)  # uint64 in the parallel code: the callees would compile twice
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
         stack = new_stack()
         for k in range(eye_spp):
