@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+import sys
+import threading
 import time
 from dataclasses import dataclass
 
@@ -31,6 +33,7 @@ from renderer.scene.model import Scene
 
 _TECHNIQUES: dict[str, type] = {}
 _TARGET_PASS_SECONDS = 0.5  # passes this long keep the progress bar and Ctrl-C responsive
+COMPILE_NOTICE_SECONDS = 3.0  # a warm-up longer than this is numba compiling: say so
 DEFAULT_SPP = 16
 
 
@@ -105,6 +108,25 @@ class RenderResult:
         return self.rays / self.seconds if self.seconds > 0 else 0.0
 
 
+def _compile(engine, technique: str, notice: bool) -> None:
+    """``engine.compile()``; with ``notice``, a line on stderr once it has run for ``COMPILE_NOTICE_SECONDS``.
+
+    From a warm numba cache the warm-up takes a second or two; on a fresh install (or after
+    a change to the kernels) numba compiles them, which takes minutes for BDPT, ray bundles
+    and the combined technique, with nothing else on the screen.
+    """
+    message = (f"renderer: compiling the {technique} kernels (the first run after an install or a change; "
+               "numba caches them for the next runs) ...")
+    timer = threading.Timer(COMPILE_NOTICE_SECONDS, lambda: print(message, file=sys.stderr, flush=True))
+    timer.daemon = True
+    if notice:
+        timer.start()
+    try:
+        engine.compile()
+    finally:
+        timer.cancel()
+
+
 def pass_size(wanted: int, limit: int | None, granularity: int) -> int:
     """Samples of the next pass: ``wanted`` cut to a multiple of ``granularity``, never above ``limit``.
 
@@ -142,7 +164,7 @@ def render(scene: Scene | KernelScene, technique: str = "path", spp: int | None 
         source = scene
     engine = cls(source, kernel_scene, **options)
     start = time.perf_counter()
-    engine.compile()
+    _compile(engine, technique, notice=progress)
     compile_seconds = time.perf_counter() - start
     cam = kernel_scene.camera
     film = Film(cam.width, cam.height)

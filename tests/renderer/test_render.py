@@ -1,8 +1,11 @@
 """The render API: spp and time budgets, Ctrl-C, the technique registry, argument errors."""
 
+import time
+
 import numpy as np
 import pytest
 
+from renderer import render as render_module
 from renderer.film import Film
 from renderer.render import available_techniques, pass_size, register_technique, render, technique_class
 from tests.renderer.handmade import cornell_box
@@ -62,6 +65,22 @@ def test_ctrl_c_keeps_the_image_so_far_and_plugins_register():
     assert result.interrupted
     assert 1 <= result.spp < 1000
     np.testing.assert_allclose(result.image, 1.0)
+
+
+class _SlowToCompile(_Interrupting):
+    def compile(self):
+        time.sleep(0.3)
+
+
+def test_a_long_warm_up_says_it_is_compiling(monkeypatch, capsys):
+    register_technique("slow-compile-test")(_SlowToCompile)
+    monkeypatch.setattr(render_module, "COMPILE_NOTICE_SECONDS", 0.05)
+    render(cornell_box(8, 8), technique="slow-compile-test", spp=1, progress=True)
+    assert "compiling the slow-compile-test kernels" in capsys.readouterr().err
+    render(cornell_box(8, 8), technique="slow-compile-test", spp=1, progress=False)  # quiet: no notice
+    monkeypatch.setattr(render_module, "COMPILE_NOTICE_SECONDS", 5.0)
+    render(cornell_box(8, 8), technique="slow-compile-test", spp=1, progress=True)  # short: no notice
+    assert "compiling" not in capsys.readouterr().err
 
 
 def test_registry_finds_techniques_by_module_name():
