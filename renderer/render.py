@@ -112,15 +112,17 @@ def _compile(engine, technique: str, notice: bool) -> None:
     """``engine.compile()``; with ``notice``, a line on stderr once it has run for ``COMPILE_NOTICE_SECONDS``.
 
     From a warm numba cache the warm-up takes a second or two; on a fresh install (or after
-    a change to the kernels) numba compiles them, which takes minutes for BDPT, ray bundles
-    and the combined technique, with nothing else on the screen.
+    a change to the kernels) numba compiles them first, from about 20 s (path) to two
+    minutes (combined) with nothing else on the screen.
     """
+    if not notice:
+        engine.compile()
+        return
     message = (f"renderer: compiling the {technique} kernels (the first run after an install or a change; "
                "numba caches them for the next runs) ...")
     timer = threading.Timer(COMPILE_NOTICE_SECONDS, lambda: print(message, file=sys.stderr, flush=True))
     timer.daemon = True
-    if notice:
-        timer.start()
+    timer.start()
     try:
         engine.compile()
     finally:
