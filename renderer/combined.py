@@ -242,9 +242,12 @@ class CombinedRenderer:
     every pixel gets; default 1 where the scene has an ideal mirror, whose specular class only
     BDPT renders, else 0), ``bdpt_heuristic`` ("power"),
     ``pool_bdpt`` / ``pool_bundles`` (radius in pixels over which pilot variances are pooled,
-    3 and 16: ray-bundle errors are smooth and their per-pixel estimates heavy-tailed; a
-    short pilot chain's spike left regions with a variance the main run never had, and 16
-    beat 8 at 30 s on cornell-box and cornell-glossy, docs/combined.md), ``pool_specular``
+    8 and 16: BDPT's per-sample variances from a few pilot samples are heavy-tailed, and at
+    radius 3 pixels whose window saw a calm pilot got BDPT weight they did not earn (8 beat
+    3 on cornell-box, cornell-caustic and room at 30 s, docs/combined.md); ray-bundle errors
+    are smooth and their per-pixel estimates heavy-tailed; a short pilot chain's spike left
+    regions with a variance the main run never had, and 16 beat 8 at 30 s on cornell-box
+    and cornell-glossy), ``pool_specular``
     (16: the radius of the specular class's variance, the BDPT part ray bundles cannot render;
     its paths are rare, and at the smooth class's radius most windows of the pilot saw none,
     which starved those pixels of samples: docs/combined.md, *Seventh session*),
@@ -270,7 +273,7 @@ class CombinedRenderer:
     def __init__(self, kernel_scene: KernelScene, seed: int = 0, weights: str = "prefix",
                  objective: str = "relative", pilot_spp: int = 8, pilot_iterations: int = 64, min_spp: int | None = None,
                  bdpt_heuristic: str = "power", patches: int | None = None, lines: int | None = None, eye_spp: int = DEFAULT_EYE_SPP,
-                 burn_in: int = 16, pool_bdpt: int = 3, pool_bundles: int = 16, pool_specular: int = 16,
+                 burn_in: int = 16, pool_bdpt: int = 8, pool_bundles: int = 16, pool_specular: int = 16,
                  cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,
