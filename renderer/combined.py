@@ -242,12 +242,12 @@ class CombinedRenderer:
     every pixel gets; default 1 where the scene has an ideal mirror, whose specular class only
     BDPT renders, else 0), ``bdpt_heuristic`` ("power"),
     ``pool_bdpt`` / ``pool_bundles`` (radius in pixels over which pilot variances are pooled,
-    8 and 16: BDPT's per-sample variances from a few pilot samples are heavy-tailed, and at
-    radius 3 pixels whose window saw a calm pilot got BDPT weight they did not earn (8 beat
-    3 on cornell-box, cornell-caustic and room at 30 s, docs/combined.md); ray-bundle errors
-    are smooth and their per-pixel estimates heavy-tailed; a short pilot chain's spike left
+    8 and 16. BDPT: its per-sample variances from a few pilot samples are heavy-tailed; at
+    radius 3, pixels whose window saw a calm pilot got BDPT weight they did not earn, and 8
+    beat 3 on cornell-box, cornell-caustic and room at 30 s. Ray bundles: their errors are
+    smooth and their per-pixel estimates heavy-tailed; a short pilot chain's spike left
     regions with a variance the main run never had, and 16 beat 8 at 30 s on cornell-box
-    and cornell-glossy), ``pool_specular``
+    and cornell-glossy; docs/combined.md), ``pool_specular``
     (16: the radius of the specular class's variance, the BDPT part ray bundles cannot render;
     its paths are rare, and at the smooth class's radius most windows of the pilot saw none,
     which starved those pixels of samples: docs/combined.md, *Seventh session*),
