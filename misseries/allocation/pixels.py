@@ -145,16 +145,27 @@ def water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: flo
     piece that spends the budget. With it, :func:`_kkt_counts` solves every pixel's KKT
     condition for the multiplier that spends the budget.
     """
+    return _water_fill(model, iterations, sampler_budget, cost_sampler, 0.0)[0]
+
+
+def _water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: float, cost_sampler: float,
+                guess: float) -> tuple[np.ndarray, float]:
+    """:func:`water_fill` and the KKT multiplier it found (0 when it needed none).
+
+    ``guess`` (0: none) is a multiplier to start from: the search over ``M`` calls this at
+    nearby ``M``, whose multipliers are nearby too, and starting from the last one saves most
+    of the bracketing.
+    """
     total = sampler_budget / cost_sampler
     n = np.zeros(model.pixel_count)
     useful = ((model.a > 0) | (model.d > 0)) & (model.q > 0)
     if total <= 0 or not useful.any():
-        return n
+        return n, 0.0
     if np.any(model.d[useful] > 0):
         a, b, q, d = (np.ascontiguousarray(x[useful]) for x in (model.a, model.b, model.q, model.d))
         m = np.ascontiguousarray(model.iteration_precision(iterations)[useful])
-        n[useful] = _kkt_counts(a, m, q, d, total)
-        return n
+        n[useful], multiplier = _kkt_counts(a, m, q, d, total, guess)
+        return n, multiplier
     a, q = model.a[useful], model.q[useful]
     slope = np.sqrt(q / a)
     offset = model.iteration_precision(iterations)[useful] / a
@@ -169,7 +180,7 @@ def water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: flo
     chosen = mu[k]
     n[useful] = np.maximum(0.0, chosen * slope - offset)
     n[useful] *= total / max(n[useful].sum(), np.finfo(float).tiny)  # remove rounding drift
-    return n
+    return n, 0.0
 
 
 @jit
@@ -215,20 +226,24 @@ def _counts_at(a, m, q, d, multiplier, n):
 
 
 @jit
-def _kkt_counts(a, m, q, d, total):
-    """Counts that meet every pixel's KKT condition and sum to ``total`` (``m = B(M)``).
+def _kkt_counts(a, m, q, d, total, guess):
+    """Counts that meet every pixel's KKT condition and sum to ``total`` (``m = B(M)``), and ``L``.
 
-    The sum of the counts falls monotonically with the multiplier ``L``: a bracket (from an
-    upper bound of every count, widened by factors of 4), then Newton steps on ``log L`` kept inside the bracket (bisection where a step leaves
-    it).
+    The sum of the counts falls monotonically with the multiplier ``L``: a bracket (around
+    ``guess`` when it is positive, else from an upper bound of every count; widened by
+    factors of 4), then Newton steps on ``log L`` kept inside the bracket (bisection where a
+    step leaves it).
     """
     n = np.zeros(a.shape[0])
-    # n_p <= sqrt(q_p (d_p + 1 / a_p) / L): at the L where those bounds sum to total, the counts are short
-    bound = 0.0
-    for p in range(a.shape[0]):
-        bound += math.sqrt(q[p] * (d[p] + (1.0 / a[p] if a[p] > 0.0 else 0.0)))
-    high = (bound / total) ** 2
-    low = 0.5 * high
+    if guess > 0.0:
+        high, low = 1.25 * guess, 0.8 * guess
+    else:
+        # n_p <= sqrt(q_p (d_p + 1 / a_p) / L): at the L where those bounds sum to total, the counts are short
+        bound = 0.0
+        for p in range(a.shape[0]):
+            bound += math.sqrt(q[p] * (d[p] + (1.0 / a[p] if a[p] > 0.0 else 0.0)))
+        high = (bound / total) ** 2
+        low = 0.5 * high
     while _counts_at(a, m, q, d, low, n)[0] < total:
         low *= 0.25
     while _counts_at(a, m, q, d, high, n)[0] > total:
@@ -251,7 +266,7 @@ def _kkt_counts(a, m, q, d, total):
     found = _counts_at(a, m, q, d, multiplier, n)[0]
     for p in range(a.shape[0]):
         n[p] *= total / found  # remove the last drift
-    return n
+    return n, multiplier
 
 
 def solve_pixels(model: PixelVarianceModel, cost_sampler: float, cost_iteration: float, budget: float,
@@ -269,19 +284,25 @@ def solve_pixels(model: PixelVarianceModel, cost_sampler: float, cost_iteration:
     if np.any(model.d > 0):
         most *= 1.0 - 1e-9  # pixels with exclusive variance need some samples
 
-    def objective(iterations: float) -> float:
-        n = water_fill(model, iterations, budget - cost_iteration * iterations, cost_sampler)
-        value = model.value(np.append(n, iterations))
-        return value if np.isfinite(value) else np.finfo(float).max
+    solved: dict[float, tuple[float, np.ndarray]] = {}  # M -> (V, n): each M is solved once
+    search_multiplier = [0.0]  # the last KKT multiplier of the search, the next solve's start
 
-    candidates = [0.0, most]
-    result = minimize_scalar(objective, bounds=(0.0, most), method="bounded",
-                             options={"xatol": tolerance * most, "maxiter": 500})
-    candidates.append(float(result.x))
-    best = min(candidates, key=objective)
-    n = water_fill(model, best, budget - cost_iteration * best, cost_sampler)
-    counts = np.append(n, best)
-    return PixelAllocation(n, best, model.value(counts))
+    def solve_at(iterations: float, warm: bool) -> float:
+        if iterations not in solved:
+            n, multiplier = _water_fill(model, iterations, budget - cost_iteration * iterations, cost_sampler,
+                                        search_multiplier[0] if warm else 0.0)
+            value = model.value(np.append(n, iterations))
+            solved[iterations] = (value if np.isfinite(value) else np.finfo(float).max, n)
+            if warm:
+                search_multiplier[0] = multiplier
+        return solved[iterations][0]
+
+    result = minimize_scalar(lambda iterations: solve_at(float(iterations), True), bounds=(0.0, most),
+                             method="bounded", options={"xatol": tolerance * most, "maxiter": 500})
+    # the ends start cold: their multipliers are far from the search's (M = C / c_r leaves BDPT almost nothing)
+    best = min((0.0, most, float(result.x)), key=lambda iterations: solve_at(iterations, False))
+    n = solved[best][1]
+    return PixelAllocation(n, best, model.value(np.append(n, best)))
 
 
 def round_pixel_counts(allocation: PixelAllocation, cost_sampler: float, cost_iteration: float,
