@@ -162,7 +162,7 @@ def _water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: fl
     if total <= 0 or not useful.any():
         return n, 0.0
     if np.any(model.d[useful] > 0):
-        a, b, q, d = (np.ascontiguousarray(x[useful]) for x in (model.a, model.b, model.q, model.d))
+        a, q, d = (np.ascontiguousarray(x[useful]) for x in (model.a, model.q, model.d))
         m = np.ascontiguousarray(model.iteration_precision(iterations)[useful])
         n[useful], multiplier = _kkt_counts(a, m, q, d, total, guess)
         return n, multiplier

@@ -11,6 +11,7 @@ from misseries.allocation.pixels import (
     PixelVarianceModel,
     round_pixel_counts,
     solve_pixels,
+    _water_fill,
     water_fill,
 )
 
@@ -71,6 +72,21 @@ def test_generic_solvers_agree_with_the_exact_one(method, exclusive, floor):
     generic = solve(problem_of(model, costs, budget), method, max_evaluations=20000)
     assert generic.variance >= exact.variance * (1 - 1e-9)
     assert generic.variance == pytest.approx(exact.variance, rel=1e-4)
+
+
+@settings(max_examples=40)
+@given(seed=seeds, pixels=st.integers(1, 40), floor=st.booleans(), start=st.floats(-6.0, 6.0))
+def test_a_warm_start_finds_the_counts_a_cold_one_does(seed, pixels, floor, start):
+    """The search over M starts each KKT solve from the last multiplier: any start gives the same counts.
+
+    ``start`` puts the warm start up to six orders of magnitude off the multiplier, either side,
+    so the bracket has to widen before the Newton steps begin.
+    """
+    model, costs = random_model(seed, pixels, exclusive=True, floor=floor)
+    budget = 100.0
+    cold, multiplier = _water_fill(model, 3.0, budget, costs[0], 0.0)
+    warm, _ = _water_fill(model, 3.0, budget, costs[0], multiplier * 10.0**start)
+    np.testing.assert_allclose(warm, cold, rtol=1e-9, atol=1e-12 * budget)
 
 
 def test_water_filling_has_the_closed_form_without_an_iteration():
