@@ -40,6 +40,7 @@ nav:
       - BDPT: bdpt.md
       - Ray bundles: raybundle.md
       - Combined renderer: combined.md
+      - "Combined renderer: measurements by session": combined-history.md
   - API:
       - Core: api/core.md
       - Allocation: api/allocation.md

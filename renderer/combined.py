@@ -347,6 +347,8 @@ class CombinedRenderer:
         probe = RayBundleIteration(self.kernel_scene, patches=len(self.kernel_scene.mesh.triangles), lines=2,
                                    eye_spp=1, burn_in=0, incoming_terms=self.weights == "seed")
         probe.step_terms() if self.weights == "seed" else probe.step()
+        # the allocation's KKT kernels (a pixel with a specular part takes them)
+        solve_pixels(PixelVarianceModel([1.0, 1.0], [1.0, 1.0], None, [1.0, 0.0]), 1.0, 1.0, 10.0)
         return time.perf_counter() - start
 
     # -- 1. pilot -------------------------------------------------------------------------
