@@ -291,7 +291,10 @@ def _projected_gradient(problem, shares, tolerance, max_evaluations):
 
 
 def _stationary(problem, shares, gradient, tolerance) -> bool:
-    projected = project_to_simplex(shares - gradient / np.abs(gradient).max(), problem.minimum_share)
+    largest = np.abs(gradient).max()
+    if largest == 0.0:  # no direction changes the variance (e.g. it is 0: a zero-variance technique)
+        return True
+    projected = project_to_simplex(shares - gradient / largest, problem.minimum_share)
     return float(np.abs(projected - shares).max()) <= tolerance
 
 

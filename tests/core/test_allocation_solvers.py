@@ -83,6 +83,27 @@ def test_power_heuristic_allocation_beats_the_grid():
         assert found.kkt_residual < 1e-5 and found.variance <= grid.variance * (1 + 1e-9), method
 
 
+class VanishingVariance:
+    """``V = max(0, 0.5 - n_1)^2``: it reaches exactly 0, gradient and all, inside the simplex.
+
+    A series that one technique samples with zero variance does this (up to rounding, which
+    may leave 1e-33 or exactly 0 depending on the arrays' alignment in memory).
+    """
+
+    technique_count = 3
+
+    def value_and_gradient(self, counts):
+        gap = max(0.0, 0.5 - counts[0])
+        return gap**2, np.array([-2.0 * gap, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("method", ITERATIVE)
+def test_a_variance_that_vanishes_is_a_stationary_point(method):
+    found = solve(AllocationProblem(VanishingVariance(), np.ones(3), 1.0, minimum_share=0.01), method)
+    assert found.variance == 0.0
+    assert found.counts[0] >= 0.5
+
+
 def test_kkt_residual_detects_a_non_optimum():
     integrand = np.array([1.0, 3.0, 2.0, 0.5])
     pdf = np.array([[0.3, 0.6, 0.1, 0.0], [0.0, 0.1, 0.5, 0.4]])
