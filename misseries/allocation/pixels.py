@@ -285,16 +285,17 @@ def solve_pixels(model: PixelVarianceModel, cost_sampler: float, cost_iteration:
         most *= 1.0 - 1e-9  # pixels with exclusive variance need some samples
 
     solved: dict[float, tuple[float, np.ndarray]] = {}  # M -> (V, n): each M is solved once
-    search_multiplier = [0.0]  # the last KKT multiplier of the search, the next solve's start
+    search_multiplier = 0.0  # the last KKT multiplier of the search, the next solve's start
 
     def solve_at(iterations: float, warm: bool) -> float:
+        nonlocal search_multiplier
         if iterations not in solved:
             n, multiplier = _water_fill(model, iterations, budget - cost_iteration * iterations, cost_sampler,
-                                        search_multiplier[0] if warm else 0.0)
+                                        search_multiplier if warm else 0.0)
             value = model.value(np.append(n, iterations))
             solved[iterations] = (value if np.isfinite(value) else np.finfo(float).max, n)
             if warm:
-                search_multiplier[0] = multiplier
+                search_multiplier = multiplier
         return solved[iterations][0]
 
     result = minimize_scalar(lambda iterations: solve_at(float(iterations), True), bounds=(0.0, most),
