@@ -86,8 +86,9 @@ def test_power_heuristic_allocation_beats_the_grid():
 class VanishingVariance:
     """``V = max(0, 0.5 - n_1)^2``: it reaches exactly 0, gradient and all, inside the simplex.
 
-    A series that one technique samples with zero variance does this (up to rounding, which
-    may leave 1e-33 or exactly 0 depending on the arrays' alignment in memory).
+    A series that one technique samples with zero variance does this up to rounding: the
+    generated problems of ``tests/core/test_allocation_exact.py`` met one whose variance was
+    1e-33 at the start and exactly 0 after a step, in some runs of the suite and not others.
     """
 
     technique_count = 3
