@@ -65,6 +65,7 @@ _PILOT_BURN_IN = 2  # iterations before the pilot's batch means: the first ones 
 ROUND_STEP = 0.25  # a timed render advances by quarter rounds, so that its last step overshoots little
 BIAS_P = 0.001  # false-alarm probability of the ray-bundle bias test per pixel, where there is no bias
 BUNDLE_GAP = 4  # iterations dropped between pilot and main run, so the main images forget the pilot's
+PILOT_CAP_BUDGET = 30.0  # seconds of budget the pilot's caps are for; a longer budget raises them in proportion
 
 
 def _stream(seed: int, stream: int) -> int:
@@ -255,7 +256,8 @@ class CombinedRenderer:
     costs replace the measured ones, which makes the allocation, and so the image, reproducible),
     ``budget`` (seconds of the whole render: the pilot then takes about ``pilot_share`` of it,
     0.2, half per technique, within ``2 .. pilot_spp`` BDPT images and ``16 .. pilot_iterations``
-    iterations; without it the pilot has ``pilot_spp`` images and ``pilot_iterations`` iterations),
+    iterations, caps that grow in proportion to a budget beyond 30 s (:meth:`pilot_caps`);
+    without it the pilot has ``pilot_spp`` images and ``pilot_iterations`` iterations),
     ``pilot_stride`` (the BDPT pilot samples every 2nd row and column; variances are pooled
     over the sampled pixels), ``bundle_floor`` (0: a ray-bundle iteration's variance is at
     least this times the pixel's squared mean; a guard for chains whose direct light comes
@@ -359,6 +361,17 @@ class CombinedRenderer:
         mask[::self.pilot_stride, ::self.pilot_stride] = True
         return mask
 
+    def pilot_caps(self) -> tuple[int, int]:
+        """The most BDPT pilot images and ray-bundle pilot iterations: ``pilot_spp`` and
+        ``pilot_iterations``, raised in proportion to a budget beyond :data:`PILOT_CAP_BUDGET`.
+
+        Fixed caps bound the pilot at a few seconds however long the render; at 120 s with caps
+        four and five times larger the combined image was better in four paired renders out of
+        four (docs/combined.md, *Measured*).
+        """
+        scale = 1.0 if self.budget is None else max(1.0, self.budget / PILOT_CAP_BUDGET)
+        return round(self.pilot_spp * scale), round(self.pilot_iterations * scale)
+
     def run_pilot(self) -> Pilot:
         """Independent BDPT images and the ray-bundle chain's first iterations; variances and costs.
 
@@ -376,8 +389,9 @@ class CombinedRenderer:
         start = time.perf_counter()
         mask = self._pilot_mask()
         smooth, specular, emission = [], [], []
-        batches = self.pilot_spp
-        for batch in range(self.pilot_spp):
+        spp_cap, iterations_cap = self.pilot_caps()
+        batches = spp_cap
+        for batch in range(spp_cap):
             if batch >= batches:
                 break
             images = BDPTImages(self.kernel_scene, self.bdpt_heuristic)
@@ -388,7 +402,7 @@ class CombinedRenderer:
             specular.append(images.image(SPECULAR))
             emission.append(images.image(EMISSION))
             if batch == 0 and share is not None:
-                batches = min(self.pilot_spp, max(2, int(share / (time.perf_counter() - start))))
+                batches = min(spp_cap, max(2, int(share / (time.perf_counter() - start))))
         bdpt_seconds = time.perf_counter() - start
         pixel_samples = len(smooth) * int(mask.sum())
         measuring = len(smooth) - len(smooth) // 2 if self.reuse_pilot and len(smooth) >= 3 else len(smooth)
@@ -406,13 +420,13 @@ class CombinedRenderer:
         chain = self.bundles
         started = time.perf_counter()
         chain.run_burn_in()
-        iterations = self.pilot_iterations
+        iterations = iterations_cap
         first = chain.step()  # the pilot's first image, timed to size the pilot
         timed = time.perf_counter()
         if share is not None:
             left = share - (timed - started)
             per_iteration = (timed - started) / chain.steps
-            iterations = min(self.pilot_iterations, max(16, int(left / per_iteration) + 1))
+            iterations = min(iterations_cap, max(16, int(left / per_iteration) + 1))
         chain.batches = BatchMeans(chain.total.shape, batch=max(2, iterations // 8))
         chain.batches.add(first)
         chain.iterate(iterations - 1)

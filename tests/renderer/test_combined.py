@@ -224,6 +224,14 @@ def test_bad_options_are_refused(mixed):
             CombinedRenderer(mixed, **{name: radius})
 
 
+def test_the_pilot_caps_grow_with_a_budget_beyond_thirty_seconds(mixed):
+    assert CombinedRenderer(mixed).pilot_caps() == (8, 64)
+    assert CombinedRenderer(mixed, budget=15).pilot_caps() == (8, 64)
+    assert CombinedRenderer(mixed, budget=30).pilot_caps() == (8, 64)
+    assert CombinedRenderer(mixed, budget=120).pilot_caps() == (32, 256)
+    assert CombinedRenderer(mixed, budget=45, pilot_spp=4, pilot_iterations=16).pilot_caps() == (6, 24)
+
+
 def test_the_specular_variance_is_pooled_over_its_own_radius(mixed):
     """var(S + D) - var(S) over ``pool_specular`` pixels, the smooth class's variance over ``pool_bdpt``."""
     engine = CombinedRenderer(mixed, pilot_stride=1, **{**SMALL, "pool_bdpt": 0}, pool_specular=2)
