@@ -130,14 +130,34 @@ def precisions(variance: np.ndarray) -> np.ndarray:
     return np.where(known, 1.0 / safe, 0.0)
 
 
-def prefix_weight(bdpt_rate: np.ndarray, precision_bdpt: np.ndarray, iterations: float,
-                  precision_bundles: np.ndarray, fixed_variance: np.ndarray | float = 0.0) -> np.ndarray:
-    """BDPT's first-hit weight ``n a / (n a + B)`` per pixel (1 where neither has precision).
+def bdpt_precision(counts: np.ndarray, precision_bdpt: np.ndarray, splat_variance: np.ndarray | float,
+                   light_paths: float) -> np.ndarray:
+    """Precision of BDPT's smooth class at ``counts`` samples per pixel: ``1 / (v_c / n_p + v_s / n_mean)``.
 
-    ``B = M b / (1 + f b M)`` is the precision of ``M`` iterations whose image also has a part
-    fixed for the run, of variance ``f`` (``fixed_variance``; ``B = M b`` without one).
+    ``1 / precision_bdpt`` is the per-sample variance of an image of one sample at every pixel,
+    ``splat_variance`` (``v_s``) its light-tracing part and ``v_c`` the rest. A pixel's splats
+    come from the light paths of all pixels, ``light_paths`` per pixel on average
+    (``n_mean``), so their variance falls with the image's mean count, not the pixel's own:
+    where a plan gives a few pixels many samples, ``n_p a`` overstated their precision (on
+    cornell-box by a median factor of 5 at the pixels BDPT sampled; docs/combined.md). 0 where
+    ``counts`` is 0 or BDPT has no precision.
     """
-    own = bdpt_rate * precision_bdpt
+    counts = np.asarray(counts, dtype=np.float64)
+    sampled = (counts > 0) & (precision_bdpt > 0) & (light_paths > 0)
+    variance = 1.0 / np.where(sampled, precision_bdpt, 1.0)
+    splats = np.minimum(splat_variance, variance)
+    total = (variance - splats) / np.where(sampled, counts, 1.0) + splats / max(light_paths, np.finfo(float).tiny)
+    return np.where(sampled, 1.0 / total, 0.0)
+
+
+def prefix_weight(own: np.ndarray, iterations: float, precision_bundles: np.ndarray,
+                  fixed_variance: np.ndarray | float = 0.0) -> np.ndarray:
+    """BDPT's first-hit weight ``P / (P + B)`` per pixel (1 where neither has precision).
+
+    ``own`` (``P``) is the precision of BDPT's smooth class at its counts (:func:`bdpt_precision`;
+    ``n a`` without splats); ``B = M b / (1 + f b M)`` that of ``M`` iterations whose image also
+    has a part fixed for the run, of variance ``f`` (``fixed_variance``; ``B = M b`` without one).
+    """
     bundles = iterations * precision_bundles / (1.0 + fixed_variance * precision_bundles * iterations)
     total = own + bundles
     return np.where(total > 0, own / np.where(total > 0, total, 1.0), 1.0)
@@ -151,6 +171,22 @@ def leave_one_out_pool(image: np.ndarray, radius: int) -> np.ndarray:
     image = np.asarray(image, dtype=np.float64)
     count = _window_sum(np.ones_like(image), radius, "constant") - 1.0
     return (_window_sum(image, radius, "constant") - image) / np.maximum(count, 1.0)
+
+
+def sample_blocks(counts: np.ndarray, n_blocks: int) -> np.ndarray:
+    """Bounds ``[n_blocks + 1]`` of blocks of consecutive pixels that hold about equal numbers of samples.
+
+    The BDPT pass gives each thread an equal share of its blocks; blocks of equal pixel counts
+    left a thread idle wherever the plan gives one part of the image more samples than another.
+    Pixel ``i`` ends the block whose share of the samples it completes.
+    """
+    cumulative = np.cumsum(counts)
+    total = cumulative[-1] if counts.size else 0
+    if total == 0:
+        return np.linspace(0, counts.size, n_blocks + 1).astype(np.int64)
+    targets = total * np.arange(1, n_blocks) / n_blocks
+    inner = np.searchsorted(cumulative, targets, side="left") + 1
+    return np.concatenate(([0], inner, [counts.size])).astype(np.int64)
 
 
 class BDPTImages:
@@ -180,7 +216,8 @@ class BDPTImages:
         bad = np.zeros(counts.shape[0], dtype=np.int64)
         rays = np.zeros(counts.shape[0], dtype=np.int64)
         self._block_splats[...] = 0.0
-        combined_pass(self.kernel_scene, np.uint64(seed), self.counts.copy(), counts, self.tag, self.param, n_bdpt,
+        combined_pass(self.kernel_scene, np.uint64(seed), self.counts.copy(), counts,
+                      sample_blocks(counts, SPLAT_BLOCKS), self.tag, self.param, n_bdpt,
                       float(bundle_count), self.camera, self._block_splats, self.seed_weight, bad, rays)
         self.splats += self._block_splats.sum(axis=0)
         self.counts += counts
@@ -190,16 +227,37 @@ class BDPTImages:
     def image(self, kind: int) -> np.ndarray:
         """Mean of class ``kind``: camera side per own sample count, splats per light path."""
         n = self.counts.reshape(self.height, self.width, 1)
-        camera = np.where(n > 0, self.camera[kind] / np.maximum(n, 1), 0.0)
+        return np.where(n > 0, self.camera[kind] / np.maximum(n, 1), 0.0) + self.splat_image(kind)
+
+    def splat_image(self, kind: int) -> np.ndarray:
+        """The light-tracing part of :meth:`image`: splats to the camera, per light path and pixel area."""
         light_paths = int(self.counts.sum())
         if light_paths == 0:
-            return camera
-        return camera + self.splats[kind] * (self.width * self.height / light_paths)
+            return np.zeros((self.height, self.width, 3))
+        return self.splats[kind] * (self.width * self.height / light_paths)
+
 
     def seed_weight_image(self) -> np.ndarray:
         """Contribution-weighted mean seed weight of BDPT per pixel (camera side)."""
         total = self.seed_weight[..., 1]
         return np.where(total != 0, self.seed_weight[..., 0] / np.where(total != 0, total, 1.0), 0.0)
+
+
+def one_sample_variance(images: np.ndarray, splats: np.ndarray, light_paths: float) -> np.ndarray:
+    """Per-sample variance that images of one sample at *every* pixel would have, from sparser ones.
+
+    ``images`` [B, ...] are independent images with ``light_paths`` samples (and light paths)
+    per pixel on average, ``splats`` their light-tracing parts. A pixel's splats come from the
+    light paths of all pixels, so in an image that samples a quarter of them they carry four
+    times the variance of a full image's, while its camera side is what a full image would
+    have: ``var(images) - (1 - light_paths) var(splats)``, clamped at 0. (Taken whole, a pilot
+    on every second row and column put BDPT's variance at 2.9 times the truth on
+    cornell-glossy; docs/combined.md.)
+    """
+    variance = images.var(axis=0, ddof=1)
+    if light_paths < 1.0:
+        variance = variance - (1.0 - light_paths) * splats.var(axis=0, ddof=1)
+    return np.maximum(variance, 0.0)
 
 
 @dataclass
@@ -213,6 +271,10 @@ class Pilot:
     mean: np.ndarray  # BDPT pilot mean (both classes), [H, W, 3]
     smooth_batches: np.ndarray  # [B, H, W, 3] one-sample images of the smooth class (the measuring batches)
     specular_batches: np.ndarray  # [B, H, W, 3]
+    smooth_splats: np.ndarray  # [B, H, W, 3] their light-tracing parts (one_sample_variance)
+    specular_splats: np.ndarray  # [B, H, W, 3]
+    light_paths: float  # light paths per pixel of one batch: the share of pixels it samples
+    var_splats: np.ndarray  # the light-tracing part of var_bdpt, [H, W] (bdpt_precision)
     mask: np.ndarray  # [H, W] the pixels the BDPT pilot sampled
     cost_bdpt: float  # seconds per BDPT pixel sample
     cost_iteration: float  # seconds per ray-bundle iteration
@@ -388,7 +450,7 @@ class CombinedRenderer:
         setup_seconds = time.perf_counter() - start
         start = time.perf_counter()
         mask = self._pilot_mask()
-        smooth, specular, emission = [], [], []
+        smooth, specular, emission, smooth_splats, specular_splats = [], [], [], [], []
         spp_cap, iterations_cap = self.pilot_caps()
         batches = spp_cap
         for batch in range(spp_cap):
@@ -401,6 +463,8 @@ class CombinedRenderer:
             smooth.append(images.image(SMOOTH))
             specular.append(images.image(SPECULAR))
             emission.append(images.image(EMISSION))
+            smooth_splats.append(images.splat_image(SMOOTH))
+            specular_splats.append(images.splat_image(SPECULAR))
             if batch == 0 and share is not None:
                 batches = min(spp_cap, max(2, int(share / (time.perf_counter() - start))))
         bdpt_seconds = time.perf_counter() - start
@@ -411,9 +475,15 @@ class CombinedRenderer:
                   for a, b, c in zip(smooth[measuring:], specular[measuring:], emission[measuring:])]
         reused_image = np.mean(reused, axis=0) if reused else np.zeros((self.height, self.width, 3))
         smooth, specular = np.array(smooth[:measuring]), np.array(specular[:measuring])
-        per_sample_smooth = smooth.mean(axis=3).var(axis=0, ddof=1)
+        smooth_splats, specular_splats = np.array(smooth_splats[:measuring]), np.array(specular_splats[:measuring])
+        light_paths = float(mask.mean())
+        per_sample_smooth = one_sample_variance(smooth.mean(axis=3), smooth_splats.mean(axis=3), light_paths)
+        per_sample_both = one_sample_variance((smooth + specular).mean(axis=3),
+                                              (smooth_splats + specular_splats).mean(axis=3), light_paths)
         var_bdpt = masked_pool(per_sample_smooth, mask, self.pool_bdpt)
-        var_specular = np.maximum(masked_pool((smooth + specular).mean(axis=3).var(axis=0, ddof=1), mask, self.pool_specular)
+        var_splats = np.minimum(masked_pool(light_paths * smooth_splats.mean(axis=3).var(axis=0, ddof=1), mask,
+                                            self.pool_bdpt), var_bdpt)
+        var_specular = np.maximum(masked_pool(per_sample_both, mask, self.pool_specular)
                                   - masked_pool(per_sample_smooth, mask, self.pool_specular), 0.0)
         mean = np.stack([masked_pool(c, mask, self.pool_bdpt) for c in (smooth + specular).mean(axis=0).transpose(2, 0, 1)],
                         axis=2) + np.mean(emission[:measuring], axis=0)
@@ -440,7 +510,8 @@ class CombinedRenderer:
         for _ in range(gap):
             chain.step()
         cost_bdpt, cost_iteration = self.given_costs
-        self.pilot = Pilot(var_bdpt, var_specular, var_bundles, var_fixed, mean, smooth, specular, mask,
+        self.pilot = Pilot(var_bdpt, var_specular, var_bundles, var_fixed, mean, smooth, specular, smooth_splats,
+                           specular_splats, light_paths, var_splats, mask,
                            cost_bdpt or bdpt_seconds / pixel_samples, cost_iteration or iteration_seconds,
                            time.perf_counter() - start, setup_seconds, reused_image, len(reused))
         return self.pilot
@@ -529,7 +600,8 @@ class CombinedRenderer:
             rate, iterations, variance = found.sampler_counts.reshape(a.shape), found.iterations, found.variance
         else:  # nothing to weigh: BDPT alone
             rate, iterations, variance = np.ones(a.shape), 0.0, 0.0
-        weight = prefix_weight(rate, a, iterations, b, pilot.var_fixed)
+        weight = prefix_weight(bdpt_precision(rate, a, pilot.var_splats, float(rate.mean())), iterations, b,
+                               pilot.var_fixed)
         self.planned = Plan(rate, iterations, weight, variance, a, b)
         return self.planned
 
@@ -649,7 +721,7 @@ class CombinedRenderer:
         if pilot is None or pilot.reused_samples == 0 or self.rounds == 0:
             return np.zeros((self.height, self.width))
         main = self._main_variance().mean(axis=2)
-        reused = self._pooled_bdpt(pilot.specular_batches + pilot.smooth_batches).mean(axis=2) / pilot.reused_samples
+        reused = self._pooled_bdpt(1.0, "pilot").mean(axis=2) / pilot.reused_samples
         total = main + reused
         share = np.where(total > 0, main / np.where(total > 0, total, 1.0), 0.0)
         return np.where(pilot.mask & np.isfinite(share), share, 0.0)
@@ -663,12 +735,25 @@ class CombinedRenderer:
         """
         counts = self.bdpt.counts.reshape(self.height, self.width).astype(np.float64)
         bdpt_rate = np.where(self.planned.bdpt_rate > 0, counts, 0.0)
-        return prefix_weight(bdpt_rate, self.planned.precision_bdpt, float(self.bundle_iterations),
-                             self.planned.precision_bundles, self.pilot.var_fixed)
+        own = bdpt_precision(bdpt_rate, self.planned.precision_bdpt, self.pilot.var_splats, float(counts.mean()))
+        return prefix_weight(own, float(self.bundle_iterations), self.planned.precision_bundles, self.pilot.var_fixed)
 
-    def _pooled_bdpt(self, batches: np.ndarray) -> np.ndarray:
-        """Per-sample variance of pilot ``batches`` [B, H, W, 3], pooled over the pilot's pixels."""
-        per_sample = batches.var(axis=0, ddof=1)
+    def _pooled_bdpt(self, w, part: str) -> np.ndarray:
+        """Per-sample variance of the pilot's ``D + w S`` [H, W, 3], pooled over the pilot's pixels.
+
+        ``part``: "pilot", as the pilot's own images have it (the reused ones); "full", as
+        images of a sample at every pixel would have it (:func:`one_sample_variance`), and
+        "splats", the light-tracing part of that.
+        """
+        pilot = self.pilot
+        images = pilot.specular_batches + w * pilot.smooth_batches
+        splats = pilot.specular_splats + w * pilot.smooth_splats
+        if part == "full":
+            per_sample = one_sample_variance(images, splats, pilot.light_paths)
+        elif part == "splats":
+            per_sample = pilot.light_paths * splats.var(axis=0, ddof=1)
+        else:
+            per_sample = images.var(axis=0, ddof=1)
         return np.stack([masked_pool(c, self.pilot.mask, self.pool_bdpt) for c in per_sample.transpose(2, 0, 1)], axis=2)
 
     def _main_variance(self) -> np.ndarray:
@@ -677,7 +762,10 @@ class CombinedRenderer:
         if self.weights != "prefix":
             w = np.ones_like(w)
         n = self.bdpt.counts.reshape(self.height, self.width, 1)
-        variance = self._pooled_bdpt(pilot.specular_batches + w * pilot.smooth_batches) / np.maximum(n, 1)
+        full, splats = self._pooled_bdpt(w, "full"), self._pooled_bdpt(w, "splats")
+        splats = np.minimum(splats, full)
+        mean_count = float(n.mean())
+        variance = (full - splats) / np.maximum(n, 1) + (splats / mean_count if mean_count > 0 else 0.0)
         if self.bundle_iterations:
             bundles = pilot.var_fixed + pilot.var_bundles / self.bundle_iterations
             variance = variance + (1.0 - w) ** 2 * bundles[..., None]
@@ -695,7 +783,7 @@ class CombinedRenderer:
         beta = self.pilot_share_of()[..., None]
         if np.any(beta > 0):
             pilot = self.pilot
-            reused = self._pooled_bdpt(pilot.specular_batches + pilot.smooth_batches) / pilot.reused_samples
+            reused = self._pooled_bdpt(1.0, "pilot") / pilot.reused_samples
             variance = (1.0 - beta) ** 2 * variance + beta**2 * reused
         if self.weights == "prefix":  # the emission seen directly, the ray bundles' alone
             variance = variance + self.bundles.emission_variance.reshape(self.height, self.width, 3)

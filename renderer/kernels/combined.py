@@ -20,8 +20,10 @@ MIS weights); this kernel differs in what it records of each weighted strategy e
   splat is a path of its own (one term).
 
 Pixel ``p`` takes samples ``start[p] .. start[p] + count[p] - 1`` (keys of ``(seed, p, s)``),
-so counts may differ per pixel. Camera-side estimates land in ``camera[kind]`` of their pixel,
-splats in ``block_splats[b, kind]`` of their block (fixed order, thread-count independent),
+so counts may differ per pixel; the pass's blocks of pixels are given (``bounds``), so that the
+caller can make them hold equal numbers of samples. Camera-side estimates land in
+``camera[kind]`` of their pixel, splats in ``block_splats[b, kind]`` of their block (fixed
+order for given blocks, thread-count independent),
 with ``kind`` in :data:`SMOOTH`, :data:`SPECULAR`, :data:`EMISSION`, :data:`SEED` (the seed-weighted
 estimate of all three classes). ``seed_weight[p] += (w_1 mean(c), mean(c))`` of the camera-side estimates gives the
 contribution-weighted mean seed weight per pixel. Non-finite estimates are dropped and counted.
@@ -37,7 +39,7 @@ from numba import prange
 from misseries.kernels.weights import seed_path_weights
 
 from . import vec
-from .bdpt import (LIGHT_STREAM, block_pixels, connect, hit_emitter, local_direction, new_workspace, next_event,
+from .bdpt import (LIGHT_STREAM, connect, hit_emitter, local_direction, new_workspace, next_event,
                    rgb_mean, to_camera, walk_density)
 from .bdpt_walk import DELTA, MAX_VERTICES, camera_subpath, incoming, light_subpath, material, position
 from .bsdf import bsdf_eval
@@ -161,29 +163,30 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
 
 
 @jit
-def combined_pass(scene, seed, start, count, tag, param, n_bdpt_image, n_bundles, camera, block_splats, seed_weight,
-                  bad, rays):
+def combined_pass(scene, seed, start, count, bounds, tag, param, n_bdpt_image, n_bundles, camera, block_splats,
+                  seed_weight, bad, rays):
     """Add samples ``start[p] .. start[p] + count[p] - 1`` of every pixel ``p`` (flat row-major index).
 
-    ``camera`` is [KINDS, H, W, 3], ``block_splats`` [B, KINDS, H, W, 3], ``seed_weight``
-    [H, W, 2]; ``n_bdpt_image`` [H, W] and ``n_bundles`` are the seed weights' ``N_1`` per pixel
-    and ``N_2``. ``bad`` / ``rays`` count per pixel.
+    Block ``b`` holds the pixels ``bounds[b] .. bounds[b + 1] - 1``. ``camera`` is [KINDS, H,
+    W, 3], ``block_splats`` [B, KINDS, H, W, 3], ``seed_weight`` [H, W, 2]; ``n_bdpt_image``
+    [H, W] and ``n_bundles`` are the seed weights' ``N_1`` per pixel and ``N_2``. ``bad`` /
+    ``rays`` count per pixel.
     """
     _combined_pass_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
-                            scene.max_depth, scene.rr_depth, seed, start, count, tag, param, n_bdpt_image, n_bundles,
-                            camera, block_splats, seed_weight, bad, rays)
+                            scene.max_depth, scene.rr_depth, seed, start, count, bounds, tag, param, n_bdpt_image,
+                            n_bundles, camera, block_splats, seed_weight, bad, rays)
 
 
 @parallel_jit
 def _combined_pass_parallel(mesh, materials, emitters, bvh, lights, camera_data, max_depth, rr_depth, seed, start,
-                            count, tag, param, n_bdpt_image, n_bundles, camera, block_splats, seed_weight, bad, rays):
+                            count, bounds, tag, param, n_bdpt_image, n_bundles, camera, block_splats, seed_weight, bad,
+                            rays):
     width = camera_data.width
     n_blocks = block_splats.shape[0]
     for b in prange(n_blocks):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera_data, max_depth, rr_depth)
         stack, cam, light, nee, ratios, ones = new_workspace()
-        # np.int64: the prange index is uint64 in the parallel code, and the callee would compile twice
-        first, end = block_pixels(np.int64(b), n_blocks, width * camera_data.height)
+        first, end = bounds[b], bounds[b + 1]
         mirror_cam = np.zeros(MAX_VERTICES, dtype=np.bool_)
         mirror_light = np.zeros(MAX_VERTICES, dtype=np.bool_)
         scratch = (np.zeros((2, 1, 1)), np.zeros((1, 1)), np.zeros(2), np.zeros(1, dtype=np.int64), np.zeros((2, 1)))

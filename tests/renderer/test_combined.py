@@ -19,7 +19,8 @@ import pytest
 from scipy import stats
 
 from renderer.bdpt import BDPT
-from renderer.combined import BDPTImages, CombinedRenderer, box_filter, leave_one_out_pool, precisions, prefix_weight, render_combined
+from renderer.combined import (BDPTImages, CombinedRenderer, bdpt_precision, box_filter, leave_one_out_pool,
+                               one_sample_variance, precisions, prefix_weight, render_combined, sample_blocks)
 from renderer.film import Film
 from renderer.kernels.combined import EMISSION, SEED, SMOOTH, SPECULAR
 from renderer.kernels.data import prepare_scene
@@ -149,9 +150,16 @@ def test_guards_of_the_weights():
     p = precisions(variance)
     assert p[0, 0] == 0.0 and p[0, 3] == 0.0 and p[0, 2] == 0.25
     assert np.isfinite(p[0, 1]) and p[0, 1] > 1e5
-    w = prefix_weight(np.array([1.0, 0.0, 1.0, 2.0]), np.array([0.0, 1.0, 1.0, 1.0]), 3.0,
-                      np.array([0.0, 1.0, 0.0, 2.0]))
+    own = bdpt_precision(np.array([1.0, 0.0, 1.0, 2.0]), np.array([0.0, 1.0, 1.0, 1.0]), 0.0, 1.0)
+    assert own.tolist() == [0.0, 0.0, 1.0, 2.0]  # n a without splats
+    w = prefix_weight(own, 3.0, np.array([0.0, 1.0, 0.0, 2.0]))
     assert w.tolist() == [1.0, 0.0, 1.0, 0.25]
+
+
+def test_the_splats_precision_grows_with_the_mean_count_not_the_pixels():
+    """Per-sample variance 1, of which 0.5 splats; 2.5 light paths per pixel: 0.5 / n + 0.5 / 2.5."""
+    own = bdpt_precision(np.array([1.0, 4.0, 0.0]), np.array([1.0, 1.0, 1.0]), np.array([0.5, 0.5, 0.5]), 2.5)
+    np.testing.assert_allclose(own, [1.0 / 0.7, 1.0 / 0.325, 0.0], rtol=1e-12)
 
 
 _FRESH_CACHE_SCRIPT = """
@@ -222,6 +230,33 @@ def test_bad_options_are_refused(mixed):
     for name, radius in (("pool_specular", -1), ("pool_bdpt", 1.5), ("pool_bundles", True)):
         with pytest.raises(ValueError, match=name):
             CombinedRenderer(mixed, **{name: radius})
+
+
+def test_a_sparse_pilot_gives_the_variance_of_full_images():
+    """Splats of images that sample a quarter of the pixels carry four times a full image's variance.
+
+    Known answer: camera part of variance 1, splats of full-image variance 1 (4 in the sparse
+    images), so a full image has 2 per sample. 50 independent pixels give a t-statistic
+    (49 degrees of freedom) against 2; the threshold is at a false-failure probability of 1e-6.
+    Taken whole, the sparse images' variance would be 5.
+    """
+    rng = np.random.default_rng(3)
+    camera = rng.normal(0.0, 1.0, (4000, 50))
+    splats = rng.normal(0.0, 2.0, (4000, 50))
+    values = one_sample_variance(camera + splats, splats, 0.25)
+    t = (values.mean() - 2.0) / (values.std(ddof=1) / math.sqrt(values.size))
+    assert abs(t) < stats.t.isf(0.5e-6, values.size - 1), (values.mean(), t)
+    full = one_sample_variance(camera + splats, splats, 1.0)
+    np.testing.assert_array_equal(full, (camera + splats).var(axis=0, ddof=1))  # a full image as it is
+
+
+def test_the_bdpt_blocks_hold_equal_shares_of_the_samples():
+    counts = np.random.default_rng(5).integers(0, 40, 1000) * (np.arange(1000) > 600)
+    bounds = sample_blocks(counts, 8)
+    assert bounds[0] == 0 and bounds[-1] == 1000 and np.all(np.diff(bounds) >= 0)
+    shares = np.array([counts[bounds[b]:bounds[b + 1]].sum() for b in range(8)])
+    assert shares.sum() == counts.sum() and shares.max() <= counts.sum() / 8 + counts.max()
+    np.testing.assert_array_equal(sample_blocks(np.zeros(16, dtype=np.int64), 8), np.arange(0, 17, 2))
 
 
 def test_the_pilot_caps_grow_with_a_budget_beyond_thirty_seconds(mixed):
