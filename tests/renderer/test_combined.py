@@ -21,6 +21,8 @@ from scipy import stats
 from renderer.bdpt import BDPT
 from renderer.combined import (BDPTImages, CombinedRenderer, bdpt_precision, box_filter, leave_one_out_pool,
                                one_sample_variance, precisions, prefix_weight, render_combined, sample_blocks)
+from misseries.allocation.pixels import PixelVarianceModel
+from renderer.compare import RELMSE_EPSILON
 from renderer.film import Film
 from renderer.kernels.combined import EMISSION, SEED, SMOOTH, SPECULAR
 from renderer.kernels.data import prepare_scene
@@ -257,6 +259,26 @@ def test_the_bdpt_blocks_hold_equal_shares_of_the_samples():
     shares = np.array([counts[bounds[b]:bounds[b + 1]].sum() for b in range(8)])
     assert shares.sum() == counts.sum() and shares.max() <= counts.sum() / 8 + counts.max()
     np.testing.assert_array_equal(sample_blocks(np.zeros(16, dtype=np.int64), 8), np.arange(0, 17, 2))
+
+
+def test_the_plan_refinements_lower_the_count_aware_objective(mixed, monkeypatch):
+    """Without splats the count-aware objective is the solver's; with them the refined plan is no worse."""
+    import renderer.combined as combined
+    costs = dict(cost_bdpt=1e-5, cost_iteration=1e-4)
+    engine = CombinedRenderer(mixed, **SMALL, **costs)
+    pilot = engine.run_pilot()
+    monkeypatch.setattr(combined, "PLAN_REFINEMENTS", 0)
+    pilot.var_splats = np.zeros_like(pilot.var_splats)
+    plain = engine.plan()
+    model = PixelVarianceModel(plain.precision_bdpt.ravel(), plain.precision_bundles.ravel(),
+                               1.0 / (pilot.mean.mean(axis=2) ** 2 + RELMSE_EPSILON).ravel(), pilot.var_specular.ravel(),
+                               pilot.var_fixed.ravel())
+    counts = np.append(plain.bdpt_rate.ravel(), plain.iterations_rate)
+    assert plain.predicted_variance == pytest.approx(model.value(counts), rel=1e-12)
+    pilot.var_splats = 0.9 / np.maximum(plain.precision_bdpt, 1e-300)  # splats hold most of BDPT's variance
+    once = engine.plan().predicted_variance
+    monkeypatch.setattr(combined, "PLAN_REFINEMENTS", 2)
+    assert engine.plan().predicted_variance < once  # the re-solve moved the plan, and kept the better one
 
 
 def test_the_pilot_caps_grow_with_a_budget_beyond_thirty_seconds(mixed):
