@@ -65,6 +65,7 @@ _PILOT_BURN_IN = 2  # iterations before the pilot's batch means: the first ones 
 ROUND_STEP = 0.25  # a timed render advances by quarter rounds, so that its last step overshoots little
 BIAS_P = 0.001  # false-alarm probability of the ray-bundle bias test per pixel, where there is no bias
 PLAN_REFINEMENTS = 2  # re-solves of the plan at BDPT's per-sample variance at the last plan's counts
+PLAN_MISMATCH = 0.01  # ... where the count-aware objective exceeds the solver's own by more than this
 BUNDLE_GAP = 4  # iterations dropped between pilot and main run, so the main images forget the pilot's
 PILOT_CAP_BUDGET = 30.0  # seconds of budget the pilot's caps are for; a longer budget raises them in proportion
 
@@ -236,7 +237,6 @@ class BDPTImages:
         if light_paths == 0:
             return np.zeros((self.height, self.width, 3))
         return self.splats[kind] * (self.width * self.height / light_paths)
-
 
     def seed_weight_image(self) -> np.ndarray:
         """Contribution-weighted mean seed weight of BDPT per pixel (camera side)."""
@@ -602,6 +602,8 @@ class CombinedRenderer:
             self.planned = Plan(rate, 0.0, prefix_weight(bdpt_precision(rate, a, pilot.var_splats, 1.0), 0.0, b,
                                                          pilot.var_fixed), 0.0, a, b)
             return self.planned
+        variance_b = np.where(a > 0, 1.0 / np.where(a > 0, a, 1.0), np.inf)
+        splats = np.minimum(pilot.var_splats, variance_b)
         best = None
         for _ in range(1 + PLAN_REFINEMENTS):
             found = solve_pixels(model, pilot.cost_bdpt, pilot.cost_iteration, round_budget, tolerance=1e-4)
@@ -609,12 +611,11 @@ class CombinedRenderer:
             value = self._planned_variance(model, rate, iterations, a)
             if best is None or value < best[0]:
                 best = (value, rate, iterations)
-            # the per-sample variance BDPT has at these counts, its splats' part falling with the mean count
             mean_count = float(rate.mean())
-            if mean_count <= 0:
-                break
-            splats = np.minimum(pilot.var_splats, np.where(a > 0, 1.0 / np.where(a > 0, a, 1.0), 0.0))
-            effective = np.where(a > 0, 1.0 / np.where(a > 0, a, 1.0) - splats + splats * rate / mean_count, np.inf)
+            if value <= (1.0 + PLAN_MISMATCH) * found.variance or mean_count <= 0:
+                break  # the solver's model judges its plan well enough (counts near uniform)
+            # the per-sample variance BDPT has at these counts, its splats' part falling with the mean count
+            effective = variance_b - splats + splats * rate / mean_count
             model = PixelVarianceModel(precisions(effective).ravel(), b.ravel(), q, specular, fixed)
         variance, rate, iterations = best
         weight = prefix_weight(bdpt_precision(rate, a, pilot.var_splats, float(rate.mean())), iterations, b,

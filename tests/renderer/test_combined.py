@@ -278,6 +278,8 @@ def test_the_plan_refinements_lower_the_count_aware_objective(mixed, monkeypatch
     pilot.var_splats = 0.9 / np.maximum(plain.precision_bdpt, 1e-300)  # splats hold most of BDPT's variance
     once = engine.plan().predicted_variance
     monkeypatch.setattr(combined, "PLAN_REFINEMENTS", 2)
+    assert engine.plan().predicted_variance == once  # the mismatch is within PLAN_MISMATCH: not solved again
+    monkeypatch.setattr(combined, "PLAN_MISMATCH", 0.0)
     assert engine.plan().predicted_variance < once  # the re-solve moved the plan, and kept the better one
 
 
