@@ -18,10 +18,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
+import renderer.combined as combined
+from misseries.allocation.pixels import PixelVarianceModel
 from renderer.bdpt import BDPT
 from renderer.combined import (BDPTImages, CombinedRenderer, bdpt_precision, box_filter, leave_one_out_pool,
                                one_sample_variance, precisions, prefix_weight, render_combined, sample_blocks)
-from misseries.allocation.pixels import PixelVarianceModel
 from renderer.compare import RELMSE_EPSILON
 from renderer.film import Film
 from renderer.kernels.combined import EMISSION, SEED, SMOOTH, SPECULAR
@@ -262,8 +263,7 @@ def test_the_bdpt_blocks_hold_equal_shares_of_the_samples():
 
 
 def test_the_plan_refinements_lower_the_count_aware_objective(mixed, monkeypatch):
-    """Without splats the count-aware objective is the solver's; with them the refined plan is no worse."""
-    import renderer.combined as combined
+    """Without splats the count-aware objective is the solver's; with them a re-solve lowers it (past PLAN_MISMATCH)."""
     costs = dict(cost_bdpt=1e-5, cost_iteration=1e-4)
     engine = CombinedRenderer(mixed, **SMALL, **costs)
     pilot = engine.run_pilot()
