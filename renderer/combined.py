@@ -64,8 +64,6 @@ _PILOT_STREAM, _MAIN_STREAM, _BUNDLE_STREAM = 0x51, 0xA7, 0x3D
 _PILOT_BURN_IN = 2  # iterations before the pilot's batch means: the first ones lack the longer paths
 ROUND_STEP = 0.25  # a timed render advances by quarter rounds, so that its last step overshoots little
 BIAS_P = 0.001  # false-alarm probability of the ray-bundle bias test per pixel, where there is no bias
-PLAN_REFINEMENTS = 2  # re-solves of the plan at BDPT's per-sample variance at the last plan's counts
-PLAN_MISMATCH = 0.01  # ... where the count-aware objective exceeds the solver's own by more than this
 BUNDLE_GAP = 4  # iterations dropped between pilot and main run, so the main images forget the pilot's
 PILOT_CAP_BUDGET = 30.0  # seconds of budget the pilot's caps are for; a longer budget raises them in proportion
 
@@ -596,44 +594,20 @@ class CombinedRenderer:
         fixed = np.where(np.isfinite(pilot.var_fixed), pilot.var_fixed, 0.0).ravel()
         q = None if importance is None else importance.ravel()
         round_budget = pilot.cost_bdpt * self.height * self.width
-        model = PixelVarianceModel(a.ravel(), b.ravel(), q, specular, fixed)
+        # BDPT's splats fall with the mean count, not the pixel's own (C.1a): the model's global variance
+        splats = np.minimum(pilot.var_splats, np.where(a > 0, 1.0 / np.where(a > 0, a, 1.0), 0.0))
+        model = PixelVarianceModel(a.ravel(), b.ravel(), q, specular, fixed, splats.ravel())
         if not model.covered.any():  # nothing to weigh: BDPT alone
             rate = np.ones(a.shape)
             self.planned = Plan(rate, 0.0, prefix_weight(bdpt_precision(rate, a, pilot.var_splats, 1.0), 0.0, b,
                                                          pilot.var_fixed), 0.0, a, b)
             return self.planned
-        variance_b = np.where(a > 0, 1.0 / np.where(a > 0, a, 1.0), np.inf)
-        splats = np.minimum(pilot.var_splats, variance_b)
-        best = None
-        for _ in range(1 + PLAN_REFINEMENTS):
-            found = solve_pixels(model, pilot.cost_bdpt, pilot.cost_iteration, round_budget, tolerance=1e-4)
-            rate, iterations = found.sampler_counts.reshape(a.shape), found.iterations
-            value = self._planned_variance(model, rate, iterations, a)
-            if best is None or value < best[0]:
-                best = (value, rate, iterations)
-            mean_count = float(rate.mean())
-            if value <= (1.0 + PLAN_MISMATCH) * found.variance or mean_count <= 0:
-                break  # the solver's model judges its plan well enough (counts near uniform)
-            # the per-sample variance BDPT has at these counts, its splats' part falling with the mean count
-            effective = variance_b - splats + splats * rate / mean_count
-            model = PixelVarianceModel(precisions(effective).ravel(), b.ravel(), q, specular, fixed)
-        variance, rate, iterations = best
+        found = solve_pixels(model, pilot.cost_bdpt, pilot.cost_iteration, round_budget, tolerance=1e-4)
+        rate, iterations = found.sampler_counts.reshape(a.shape), found.iterations
         weight = prefix_weight(bdpt_precision(rate, a, pilot.var_splats, float(rate.mean())), iterations, b,
                                pilot.var_fixed)
-        self.planned = Plan(rate, iterations, weight, variance, a, b)
+        self.planned = Plan(rate, iterations, weight, found.variance, a, b)
         return self.planned
-
-    def _planned_variance(self, model: PixelVarianceModel, rate: np.ndarray, iterations: float,
-                          a: np.ndarray) -> float:
-        """The objective (C.2) of a plan with BDPT's count-aware precision (C.1a) in place of ``n_p a_p``."""
-        own = bdpt_precision(rate, a, self.pilot.var_splats, float(rate.mean())).ravel()
-        total = own + model.iteration_precision(iterations)
-        shared = np.where(total > 0, 1.0 / np.where(total > 0, total, 1.0), np.inf)
-        shared = np.where((a.ravel() > 0) | (model.b > 0), shared, 0.0)
-        exclusive = np.where(model.d > 0, model.d / np.where(rate.ravel() > 0, rate.ravel(), 1.0), 0.0)
-        exclusive = np.where((model.d > 0) & (rate.ravel() <= 0), np.inf, exclusive)
-        terms = model.q * (shared + exclusive)
-        return float(np.sum(terms[model.q > 0]))
 
     # -- 3. main run ----------------------------------------------------------------------
 

@@ -29,6 +29,18 @@ always gets samples), found by monotone Newton steps, with ``L`` the multiplier 
 the budget. ``V`` is jointly convex in ``(n, M)`` (``d / n`` is, and ``1 / (n a + B(M))`` is the
 reciprocal of a positive concave function), so
 ``min_n V`` is convex in ``M``, which a bounded scalar search finds (eq. (C.4)).
+
+A sampler whose samples also serve other pixels has a part of its per-sample variance,
+``g_p`` (its *global variance*), that falls with the mean count ``n_mean = sum_p n_p / P``
+instead of the pixel's own (BDPT's light-tracing splats: every light path may land on any
+pixel). Its precision at ``p`` is then ``A_p = 1 / ((1 / a_p - g_p) / n_p + g_p / n_mean)``
+(eq. (C.1a)) in place of ``n_p a_p``. The budget fixes ``sum_p n_p`` for a given ``M``, so the
+search over ``M`` knows ``n_mean`` at every ``M``: each pixel's part is then a precision
+with a fixed part of its own, ``n c_p / (1 + k_p c_p n)`` with ``c_p = 1 / (1 / a_p - g_p)``
+and ``k_p = g_p / n_mean``, and water-filling and the KKT roots keep their forms with
+``c_p' = c_p (1 + k_p B_p(M))`` (docstrings of :func:`water_fill` and :func:`_pixel_count`).
+``A_p`` is a weighted harmonic mean of ``n_p`` and ``n_mean``, concave in ``n``, so ``V``
+stays jointly convex.
 :func:`round_pixel_counts` makes integer counts that stay within the budget.
 """
 
@@ -53,27 +65,41 @@ def _per_pixel(name: str, values, shape=None) -> np.ndarray:
 
 
 class PixelVarianceModel:
-    """``V(n, M) = sum_p q_p (d_p / n_p + 1 / (n_p a_p + M b_p))`` over the covered pixels (eq. (C.2)).
+    """``V(n, M) = sum_p q_p (d_p / n_p + 1 / (A_p(n) + B_p(M)))`` over the covered pixels (eq. (C.2)).
 
     ``precision_sampler`` is ``a_p`` (samples' inverse variance of the part both techniques
-    render), ``precision_iteration`` ``b_p``; ``exclusive_variance`` is ``d_p``, the per-sample
-    variance of the part only the sampler renders (default 0); ``importance`` is ``q_p``
-    (default 1); ``iteration_floor`` is ``f_p``, the variance of the iteration's fixed part
-    (default 0). A pixel with ``a_p = b_p = d_p = 0`` has no variance estimate and leaves the
+    render, at one sample per pixel everywhere), ``precision_iteration`` ``b_p``;
+    ``exclusive_variance`` is ``d_p``, the per-sample variance of the part only the sampler
+    renders (default 0); ``importance`` is ``q_p`` (default 1); ``iteration_floor`` is ``f_p``,
+    the variance of the iteration's fixed part (default 0); ``sampler_global_variance`` is
+    ``g_p <= 1 / a_p``, the part of the sampler's per-sample variance that falls with the
+    mean count rather than the pixel's own (default 0, when ``A_p = n_p a_p``; ignored where
+    ``a_p = 0``). A pixel with ``a_p = b_p = d_p = 0`` has no variance estimate and leaves the
     objective (it is constant). Counts are ordered ``(n_1, ..., n_P, M)``:
     ``technique_count = P + 1``, as the generic solvers expect. ``value`` is ``inf`` where a
     covered pixel gets no sample it needs (``n_p = 0`` with ``d_p > 0``, or no sample at all).
     """
 
     def __init__(self, precision_sampler, precision_iteration, importance=None, exclusive_variance=None,
-                 iteration_floor=None):
+                 iteration_floor=None, sampler_global_variance=None):
         a = _per_pixel("precision_sampler", precision_sampler)
         b = _per_pixel("precision_iteration", precision_iteration, a.shape)
         q = np.ones_like(a) if importance is None else _per_pixel("importance", importance, a.shape)
         d = np.zeros_like(a) if exclusive_variance is None else _per_pixel("exclusive_variance", exclusive_variance,
                                                                           a.shape)
         f = np.zeros_like(a) if iteration_floor is None else _per_pixel("iteration_floor", iteration_floor, a.shape)
-        self.f = f
+        g = np.zeros_like(a) if sampler_global_variance is None else _per_pixel(
+            "sampler_global_variance", sampler_global_variance, a.shape)
+        whole = 1.0 / np.where(a > 0, a, 1.0)
+        g = np.where(a > 0, g, 0.0)
+        if np.any(g > whole * (1 + 1e-12)):
+            raise ValueError("sampler_global_variance: expected at most the whole per-sample variance "
+                             "1 / precision_sampler per pixel")
+        self.f, self.g = f, g
+        # the variance only the pixel's own samples remove; a pixel all of whose variance were
+        # global would gain nothing from its own samples, which no count can express: kept at 1e-12 of the whole
+        own = np.where(a > 0, np.maximum(whole - g, 1e-12 * whole), 0.0)
+        self.c = np.where(a > 0, 1.0 / np.where(a > 0, own, 1.0), 0.0)
         self.covered = (a > 0) | (b > 0) | (d > 0)
         self.a, self.b, self.q = a, b, np.where(self.covered, q, 0.0)
         self.d = np.where(self.covered, d, 0.0)
@@ -87,12 +113,25 @@ class PixelVarianceModel:
         return counts[:-1], float(counts[-1])
 
     def pixel_variances(self, counts) -> np.ndarray:
-        """``d_p / n_p + 1 / (n_p a_p + M b_p)`` per pixel (0 uncovered, inf where a needed sample is missing)."""
+        """``d_p / n_p + 1 / (A_p(n) + B_p(M))`` per pixel (0 uncovered, inf where a needed sample is missing)."""
         n, m = self._split(counts)
         return np.where(self.covered, self._exclusive(n) + self._shared(n, m), 0.0)
 
+    def sampler_precision(self, sampler_counts) -> np.ndarray:
+        """``A_p = 1 / ((1 / a_p - g_p) / n_p + g_p / n_mean)``, ``n_p a_p`` without global variance (eq. (C.1a))."""
+        n = np.asarray(sampler_counts, dtype=np.float64)
+        return self._sampler_precision(n, self._global_part(float(n.mean())))
+
+    def _global_part(self, mean_count: float) -> np.ndarray:
+        """``k_p = g_p / n_mean``: the sampler's variance that no own sample removes, at this mean count."""
+        return self.g / mean_count if mean_count > 0 else np.zeros_like(self.g)
+
+    def _sampler_precision(self, n: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """``n c_p / (1 + k_p c_p n)``, 0 where the pixel has no sample or the sampler no precision."""
+        return n * self.c / (1.0 + k * self.c * n)
+
     def _shared(self, n: np.ndarray, m: float) -> np.ndarray:
-        precision = n * self.a + self.iteration_precision(m)
+        precision = self.sampler_precision(n) + self.iteration_precision(m)
         shared_part = (self.a > 0) | (self.b > 0)
         inverse = np.where(precision > 0, 1.0 / np.where(precision > 0, precision, 1.0), np.inf)
         return np.where(shared_part, inverse, 0.0)
@@ -111,16 +150,27 @@ class PixelVarianceModel:
         return float(np.sum(terms[self.q > 0]))
 
     def value_and_gradient(self, counts) -> tuple[float, np.ndarray]:
-        """``V``, ``dV/dn_p = -q_p (d_p / n_p^2 + a_p / D_p^2)``, ``dV/dM = -sum_p q_p B_p'(M) / D_p^2``."""
+        """``V`` and its gradient: ``dV/dn_p = -q_p (d_p / n_p^2 + A_p' / D_p^2) + (dV/dn_mean) / P``,
+        ``dV/dM = -sum_p q_p B_p'(M) / D_p^2``, with ``D_p = A_p + B_p`` and ``A_p`` of (C.1a)."""
         value = self.value(counts)
         if not np.isfinite(value):
             return float("inf"), np.full(self.technique_count, np.nan)
         n, m = self._split(counts)
+        mean_count = float(n.mean())
+        k = self._global_part(mean_count)
+        own = self._sampler_precision(n, k)
         shared = self._shared(n, m)
         squared = self.q * shared * shared
         exclusive = np.where(self.d > 0, self.q * self.d / np.where(n > 0, n, 1.0) ** 2, 0.0)
+        if mean_count > 0:
+            own_slope = self.c / (1.0 + k * self.c * n) ** 2  # dA_p / dn_p
+        else:  # no sample anywhere: one more at p is the mean count's only sample, n_mean = n_p / P
+            own_slope = self.c / (1.0 + self.c * self.g * self.pixel_count)
+        # dA_p / dn_mean = A_p^2 g_p / n_mean^2, shared by every count through n_mean = sum n / P
+        through_mean = -float(np.sum(squared * own * own * self.g)) / mean_count**2 if mean_count > 0 else 0.0
         slope = self.b / (1.0 + self.f * self.b * m) ** 2
-        return value, np.append(-squared * self.a - exclusive, -float(np.sum(squared * slope)))
+        return value, np.append(-squared * own_slope - exclusive + through_mean / self.pixel_count,
+                                -float(np.sum(squared * slope)))
 
 
 @dataclass(frozen=True)
@@ -140,10 +190,13 @@ class PixelAllocation:
 def water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: float, cost_sampler: float) -> np.ndarray:
     """The optimal ``n_p`` for a fixed ``M`` and ``c_b sum n_p = sampler_budget`` (eq. (C.3)).
 
-    Without exclusive variance it is exact: the breakpoints ``mu_p = B_p(M) / sqrt(q_p a_p)``
-    where pixel ``p`` starts to get samples are sorted, and ``mu`` is solved on the linear
-    piece that spends the budget. With it, :func:`_kkt_counts` solves every pixel's KKT
-    condition for the multiplier that spends the budget.
+    The budget fixes the mean count, and with it each pixel's own-sample precision ``c_p``
+    and its slope ``c_p' = c_p (1 + k_p B_p)`` at the optimum (``c_p' = c_p = a_p`` without
+    global variance): ``n_p = max(0, (mu sqrt(q_p c_p) - B_p) / c_p')``. Without exclusive
+    variance it is exact: the breakpoints ``mu_p = B_p(M) / sqrt(q_p c_p)`` where pixel ``p``
+    starts to get samples are sorted, and ``mu`` is solved on the linear piece that spends the
+    budget. With it, :func:`_kkt_counts` solves every pixel's KKT condition for the
+    multiplier that spends the budget.
     """
     return _water_fill(model, iterations, sampler_budget, cost_sampler, 0.0)[0]
 
@@ -161,14 +214,15 @@ def _water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: fl
     useful = ((model.a > 0) | (model.d > 0)) & (model.q > 0)
     if total <= 0 or not useful.any():
         return n, 0.0
+    m_all = model.iteration_precision(iterations)
+    steep_all = model.c * (1.0 + model._global_part(total / model.pixel_count) * m_all)  # c_p'
     if np.any(model.d[useful] > 0):
-        a, q, d = (np.ascontiguousarray(x[useful]) for x in (model.a, model.q, model.d))
-        m = np.ascontiguousarray(model.iteration_precision(iterations)[useful])
-        n[useful], multiplier = _kkt_counts(a, m, q, d, total, guess)
+        c, steep, m, q, d = (np.ascontiguousarray(x[useful]) for x in (model.c, steep_all, m_all, model.q, model.d))
+        n[useful], multiplier = _kkt_counts(c, steep, m, q, d, total, guess)
         return n, multiplier
-    a, q = model.a[useful], model.q[useful]
-    slope = np.sqrt(q / a)
-    offset = model.iteration_precision(iterations)[useful] / a
+    c, steep, q = model.c[useful], steep_all[useful], model.q[useful]
+    slope = np.sqrt(q * c) / steep
+    offset = m_all[useful] / steep
     breakpoints = offset / slope
     order = np.argsort(breakpoints)
     slope_sum = np.cumsum(slope[order])
@@ -184,27 +238,30 @@ def _water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: fl
 
 
 @jit
-def _pixel_count(a, m, q, d, multiplier):
-    """Root ``n >= 0`` of ``g(n) = q (d / n^2 + a / (n a + m)^2) = multiplier`` and ``dn / d multiplier``.
+def _pixel_count(c, steep, m, q, d, multiplier):
+    """Root ``n >= 0`` of ``g(n) = q (d / n^2 + c / (n c' + m)^2) = multiplier`` and ``dn / d multiplier``.
 
-    ``m`` is the iteration's precision ``B_p(M)``. ``g`` is decreasing and convex, so Newton steps from a point below the root rise
-    monotonically to it; the start is the larger of the roots of either term alone. Where even
-    ``n = 0`` is too many the count is 0 (and so is its derivative).
+    ``c`` is the precision of one own sample, ``steep`` its slope ``c'`` at the mean count
+    (``c' = c (1 + k m)``: ``c / (n c' + m)^2`` is ``A'(n) / (A(n) + m)^2`` for
+    ``A(n) = n c / (1 + k c n)``), ``m`` the iteration's precision ``B_p(M)``. ``g`` is
+    decreasing and convex, so Newton steps from a point below the root rise monotonically to
+    it; the start is the larger of the roots of either term alone. Where even ``n = 0`` is
+    too many the count is 0 (and so is its derivative).
     """
     if d <= 0.0:
-        if a <= 0.0:
+        if c <= 0.0:
             return 0.0, 0.0
-        n = math.sqrt(q / (a * multiplier)) - m / a
+        n = (math.sqrt(q * c / multiplier) - m) / steep
         if n <= 0.0:
             return 0.0, 0.0
-        return n, -0.5 * (n + m / a) / multiplier
+        return n, -0.5 * (n + m / steep) / multiplier
     n = math.sqrt(q * d / multiplier)
-    if a > 0.0:
-        n = max(n, math.sqrt(q / (a * multiplier)) - m / a)
+    if c > 0.0:
+        n = max(n, (math.sqrt(q * c / multiplier) - m) / steep)
     slope = -1.0
     for _ in range(100):
-        s = n * a + m
-        shared, shared_slope = (a / (s * s), a * a / (s * s * s)) if a > 0.0 else (0.0, 0.0)
+        s = n * steep + m
+        shared, shared_slope = (c / (s * s), c * steep / (s * s * s)) if c > 0.0 else (0.0, 0.0)
         g = q * (d / (n * n) + shared) - multiplier
         slope = -2.0 * q * (d / (n * n * n) + shared_slope)
         step = -g / slope
@@ -215,18 +272,18 @@ def _pixel_count(a, m, q, d, multiplier):
 
 
 @jit
-def _counts_at(a, m, q, d, multiplier, n):
+def _counts_at(c, steep, m, q, d, multiplier, n):
     """Every pixel's :func:`_pixel_count` at ``multiplier`` into ``n``; their sum and its derivative."""
     total, derivative = 0.0, 0.0
-    for p in range(a.shape[0]):
-        n[p], slope = _pixel_count(a[p], m[p], q[p], d[p], multiplier)
+    for p in range(c.shape[0]):
+        n[p], slope = _pixel_count(c[p], steep[p], m[p], q[p], d[p], multiplier)
         total += n[p]
         derivative += slope
     return total, derivative
 
 
 @jit
-def _kkt_counts(a, m, q, d, total, guess):
+def _kkt_counts(c, steep, m, q, d, total, guess):
     """Counts that meet every pixel's KKT condition and sum to ``total`` (``m = B(M)``), and ``L``.
 
     The sum of the counts falls monotonically with the multiplier ``L``: a bracket (around
@@ -234,23 +291,23 @@ def _kkt_counts(a, m, q, d, total, guess):
     factors of 4), then Newton steps on ``log L`` kept inside the bracket (bisection where a
     step leaves it).
     """
-    n = np.zeros(a.shape[0])
+    n = np.zeros(c.shape[0])
     if guess > 0.0:
         high, low = 1.25 * guess, 0.8 * guess
     else:
-        # n_p <= sqrt(q_p (d_p + 1 / a_p) / L): at the L where those bounds sum to total, the counts are short
+        # n_p <= sqrt(q_p (d_p + c_p / c_p'^2) / L): at the L where those bounds sum to total, the counts are short
         bound = 0.0
-        for p in range(a.shape[0]):
-            bound += math.sqrt(q[p] * (d[p] + (1.0 / a[p] if a[p] > 0.0 else 0.0)))
+        for p in range(c.shape[0]):
+            bound += math.sqrt(q[p] * (d[p] + (c[p] / (steep[p] * steep[p]) if c[p] > 0.0 else 0.0)))
         high = (bound / total) ** 2
         low = 0.5 * high
-    while _counts_at(a, m, q, d, low, n)[0] < total:
+    while _counts_at(c, steep, m, q, d, low, n)[0] < total:
         low *= 0.25
-    while _counts_at(a, m, q, d, high, n)[0] > total:
+    while _counts_at(c, steep, m, q, d, high, n)[0] > total:
         high *= 4.0
     multiplier = math.sqrt(low * high)
     for _ in range(200):
-        found, derivative = _counts_at(a, m, q, d, multiplier, n)
+        found, derivative = _counts_at(c, steep, m, q, d, multiplier, n)
         error = found - total
         if abs(error) <= 1e-12 * total:
             break
@@ -263,8 +320,8 @@ def _kkt_counts(a, m, q, d, total, guess):
         multiplier = proposal if low < proposal < high else math.sqrt(low * high)
         if high <= low * (1.0 + 1e-15):
             break
-    found = _counts_at(a, m, q, d, multiplier, n)[0]
-    for p in range(a.shape[0]):
+    found = _counts_at(c, steep, m, q, d, multiplier, n)[0]
+    for p in range(c.shape[0]):
         n[p] *= total / found  # remove the last drift
     return n, multiplier
 

@@ -18,8 +18,6 @@ import numpy as np
 import pytest
 from scipy import stats
 
-import renderer.combined as combined
-from misseries.allocation.pixels import PixelVarianceModel
 from renderer.bdpt import BDPT
 from renderer.combined import (BDPTImages, CombinedRenderer, bdpt_precision, box_filter, leave_one_out_pool,
                                one_sample_variance, precisions, prefix_weight, render_combined, sample_blocks)
@@ -262,25 +260,29 @@ def test_the_bdpt_blocks_hold_equal_shares_of_the_samples():
     np.testing.assert_array_equal(sample_blocks(np.zeros(16, dtype=np.int64), 8), np.arange(0, 17, 2))
 
 
-def test_the_plan_refinements_lower_the_count_aware_objective(mixed, monkeypatch):
-    """Without splats the count-aware objective is the solver's; with them a re-solve lowers it (past PLAN_MISMATCH)."""
-    costs = dict(cost_bdpt=1e-5, cost_iteration=1e-4)
-    engine = CombinedRenderer(mixed, **SMALL, **costs)
+def count_aware_objective(pilot, plan):
+    """(C.2) with BDPT's precision of :func:`bdpt_precision` (C.1a), the model the weights use, for ``plan``'s counts."""
+    rate, iterations = plan.bdpt_rate, plan.iterations_rate
+    own = bdpt_precision(rate, plan.precision_bdpt, pilot.var_splats, float(rate.mean()))
+    b, f = plan.precision_bundles, pilot.var_fixed
+    total = own + iterations * b / (1.0 + f * b * iterations)
+    shared = np.where((plan.precision_bdpt > 0) | (b > 0), 1.0 / total, 0.0)
+    exclusive = np.where(pilot.var_specular > 0, pilot.var_specular / np.where(rate > 0, rate, 1.0), 0.0)
+    return float(np.sum((shared + exclusive) / (pilot.mean.mean(axis=2) ** 2 + RELMSE_EPSILON)))
+
+
+def test_the_plan_minimises_the_count_aware_objective(mixed):
+    """The solver's objective is (C.1a)'s, splats falling with the mean count; a splat-blind plan does worse under it."""
+    engine = CombinedRenderer(mixed, **SMALL, cost_bdpt=1e-5, cost_iteration=1e-4)
     pilot = engine.run_pilot()
-    monkeypatch.setattr(combined, "PLAN_REFINEMENTS", 0)
-    pilot.var_splats = np.zeros_like(pilot.var_splats)
-    plain = engine.plan()
-    model = PixelVarianceModel(plain.precision_bdpt.ravel(), plain.precision_bundles.ravel(),
-                               1.0 / (pilot.mean.mean(axis=2) ** 2 + RELMSE_EPSILON).ravel(), pilot.var_specular.ravel(),
-                               pilot.var_fixed.ravel())
-    counts = np.append(plain.bdpt_rate.ravel(), plain.iterations_rate)
-    assert plain.predicted_variance == pytest.approx(model.value(counts), rel=1e-12)
-    pilot.var_splats = 0.9 / np.maximum(plain.precision_bdpt, 1e-300)  # splats hold most of BDPT's variance
-    once = engine.plan().predicted_variance
-    monkeypatch.setattr(combined, "PLAN_REFINEMENTS", 2)
-    assert engine.plan().predicted_variance == once  # the mismatch is within PLAN_MISMATCH: not solved again
-    monkeypatch.setattr(combined, "PLAN_MISMATCH", 0.0)
-    assert engine.plan().predicted_variance < once  # the re-solve moved the plan, and kept the better one
+    pilot.var_splats = 0.9 * np.where(np.isfinite(pilot.var_bdpt), pilot.var_bdpt, 0.0)  # splats: most of the variance
+    aware = engine.plan()
+    assert aware.predicted_variance == pytest.approx(count_aware_objective(pilot, aware), rel=1e-9)
+    splats = pilot.var_splats
+    pilot.var_splats = np.zeros_like(splats)
+    blind = engine.plan()
+    pilot.var_splats = splats
+    assert count_aware_objective(pilot, blind) > aware.predicted_variance * (1 + 1e-5)  # deterministic: given costs
 
 
 def test_the_pilot_caps_grow_with_a_budget_beyond_thirty_seconds(mixed):

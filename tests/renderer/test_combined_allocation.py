@@ -18,7 +18,7 @@ from misseries.allocation.pixels import (
 seeds = st.integers(0, 2**32 - 1)
 
 
-def random_model(seed, pixels, zeros=False, exclusive=False, floor=False):
+def random_model(seed, pixels, zeros=False, exclusive=False, floor=False, splats=False):
     rng = np.random.default_rng(seed)
     a = rng.lognormal(0.0, 1.5, pixels)
     b = rng.lognormal(0.0, 1.5, pixels)
@@ -31,7 +31,9 @@ def random_model(seed, pixels, zeros=False, exclusive=False, floor=False):
     if exclusive:  # BDPT's specular class at about half the pixels, some of them without a shared part
         d = rng.lognormal(0.0, 1.5, pixels) * (rng.random(pixels) < 0.5)
     f = rng.lognormal(-2.0, 1.5, pixels) if floor else None  # the iteration's fixed part
-    return PixelVarianceModel(a, b, q, d, f), costs
+    # BDPT's splats: up to all of a pixel's per-sample variance falls with the mean count
+    g = rng.uniform(0.0, 1.0, pixels) / np.where(a > 0, a, 1.0) if splats else None
+    return PixelVarianceModel(a, b, q, d, f, g), costs
 
 
 def problem_of(model, costs, budget):
@@ -39,9 +41,10 @@ def problem_of(model, costs, budget):
 
 
 @settings(max_examples=40)
-@given(seed=seeds, pixels=st.integers(1, 40), zeros=st.booleans(), exclusive=st.booleans(), floor=st.booleans())
-def test_exact_solution_satisfies_kkt_and_spends_the_budget(seed, pixels, zeros, exclusive, floor):
-    model, costs = random_model(seed, pixels, zeros, exclusive, floor)
+@given(seed=seeds, pixels=st.integers(1, 40), zeros=st.booleans(), exclusive=st.booleans(), floor=st.booleans(),
+       splats=st.booleans())
+def test_exact_solution_satisfies_kkt_and_spends_the_budget(seed, pixels, zeros, exclusive, floor, splats):
+    model, costs = random_model(seed, pixels, zeros, exclusive, floor, splats)
     budget = 100.0
     found = solve_pixels(model, costs[0], costs[1], budget)
     spent = costs[0] * found.sampler_counts.sum() + costs[1] * found.iterations
@@ -53,20 +56,23 @@ def test_exact_solution_satisfies_kkt_and_spends_the_budget(seed, pixels, zeros,
 
 
 @settings(max_examples=30)
-@given(seed=seeds, pixels=st.integers(1, 2))
-def test_no_worse_than_a_grid_over_the_simplex(seed, pixels):
-    model, costs = random_model(seed, pixels)
+@given(seed=seeds, pixels=st.integers(1, 2), splats=st.booleans())
+def test_no_worse_than_a_grid_over_the_simplex(seed, pixels, splats):
+    model, costs = random_model(seed, pixels, splats=splats)
     budget = 10.0
     found = solve_pixels(model, costs[0], costs[1], budget)
     grid = solve(problem_of(model, costs, budget), "grid", grid_resolution=400 if pixels == 1 else 120)
     assert found.variance <= grid.variance * (1 + 1e-9)
 
 
-@pytest.mark.parametrize("exclusive, floor", [(False, False), (True, False), (True, True)],
-                         ids=["shared", "with-exclusive", "with-floor"])
+VARIANTS = [(False, False, False), (True, False, False), (True, True, False), (True, True, True)]
+VARIANT_IDS = ["shared", "with-exclusive", "with-floor", "with-splats"]
+
+
+@pytest.mark.parametrize("exclusive, floor, splats", VARIANTS, ids=VARIANT_IDS)
 @pytest.mark.parametrize("method", ["projected-gradient", "slsqp", "mma"])
-def test_generic_solvers_agree_with_the_exact_one(method, exclusive, floor):
-    model, costs = random_model(7, 12, exclusive=exclusive, floor=floor)
+def test_generic_solvers_agree_with_the_exact_one(method, exclusive, floor, splats):
+    model, costs = random_model(7, 12, exclusive=exclusive, floor=floor, splats=splats)
     budget = 50.0
     exact = solve_pixels(model, costs[0], costs[1], budget)
     generic = solve(problem_of(model, costs, budget), method, max_evaluations=20000)
@@ -75,14 +81,14 @@ def test_generic_solvers_agree_with_the_exact_one(method, exclusive, floor):
 
 
 @settings(max_examples=40)
-@given(seed=seeds, pixels=st.integers(1, 40), floor=st.booleans(), start=st.floats(-6.0, 6.0))
-def test_a_warm_start_finds_the_counts_a_cold_one_does(seed, pixels, floor, start):
+@given(seed=seeds, pixels=st.integers(1, 40), floor=st.booleans(), splats=st.booleans(), start=st.floats(-6.0, 6.0))
+def test_a_warm_start_finds_the_counts_a_cold_one_does(seed, pixels, floor, splats, start):
     """The search over M starts each KKT solve from the last multiplier: any start gives the same counts.
 
     ``start`` puts the warm start up to six orders of magnitude off the multiplier, either side,
     so the bracket has to widen before the Newton steps begin.
     """
-    model, costs = random_model(seed, pixels, exclusive=True, floor=floor)
+    model, costs = random_model(seed, pixels, exclusive=True, floor=floor, splats=splats)
     budget = 100.0
     cold, multiplier = _water_fill(model, 3.0, budget, costs[0], 0.0)
     warm, _ = _water_fill(model, 3.0, budget, costs[0], multiplier * 10.0**start)
@@ -107,10 +113,9 @@ def test_pixels_the_iteration_serves_well_get_no_samples():
     assert found.sampler_counts[0] > 0 and found.iterations > 0
 
 
-@pytest.mark.parametrize("exclusive, floor", [(False, False), (True, False), (True, True)],
-                         ids=["shared", "with-exclusive", "with-floor"])
-def test_gradient_matches_finite_differences(exclusive, floor):
-    model, _ = random_model(3, 6, exclusive=exclusive, floor=floor)
+@pytest.mark.parametrize("exclusive, floor, splats", VARIANTS, ids=VARIANT_IDS)
+def test_gradient_matches_finite_differences(exclusive, floor, splats):
+    model, _ = random_model(3, 6, exclusive=exclusive, floor=floor, splats=splats)
     counts = np.random.default_rng(1).uniform(0.5, 3.0, 7)
     value, gradient = model.value_and_gradient(counts)
     step = 1e-6
@@ -146,6 +151,29 @@ def test_an_iteration_floor_caps_what_iterations_can_do():
     floored = solve_pixels(model, 1.0, 1.0, 100.0)
     assert free.sampler_counts[0] == 0.0
     assert floored.sampler_counts[0] > 1.0 and floored.variance < 0.05
+
+
+def test_global_variance_falls_with_the_mean_count():
+    """(C.1a): a pixel's precision is ``1 / ((1 / a - g) / n_p + g / n_mean)``, and the plan sees it.
+
+    Two pixels alike but for their share of global variance: the one whose variance is
+    mostly splats gains less from its own samples, since the other pixel's samples serve it
+    too, and gets fewer samples.
+    """
+    model = PixelVarianceModel([1.0, 1.0], [0.0, 0.0], sampler_global_variance=[0.0, 0.8])
+    assert model.sampler_precision([2.0, 6.0]).tolist() == pytest.approx([2.0, 1.0 / (0.2 / 6.0 + 0.8 / 4.0)])
+    assert model.value([2.0, 6.0, 0.0]) == pytest.approx(0.5 + 0.2 / 6.0 + 0.8 / 4.0)
+    found = solve_pixels(model, 1.0, 1.0, 10.0)
+    n = found.sampler_counts
+    assert n[1] < n[0]
+    # at a fixed total the splat pixel's part is 0.2 / n_1 + 0.8 / 5: its optimum is sqrt(0.2) : 1
+    assert n[1] / n[0] == pytest.approx(np.sqrt(0.2), rel=1e-9)
+    assert found.variance == pytest.approx(model.value(found.counts))
+
+
+def test_global_variance_must_fit_in_the_whole():
+    with pytest.raises(ValueError, match="sampler_global_variance"):
+        PixelVarianceModel([2.0], [1.0], sampler_global_variance=[0.6])
 
 
 def test_uncovered_pixels_leave_the_objective_and_unreached_ones_make_it_infinite():
