@@ -6,8 +6,9 @@ problem (eq. C.2, :func:`misseries.allocation.pixels.solve_pixels`) gives when i
 are *measured* instead, per scene, at equal time:
 
 * BDPT: ``--seconds`` of one-sample images at every pixel; per pixel the per-sample
-  variance of the smooth class (what ray bundles also render) and what the specular class
-  adds (``var(S + D) - var(S)``), from the spread over the images;
+  variance of the smooth class (what ray bundles also render), its splats' part (which
+  falls with the mean count, eq. C.1a) and what the specular class adds
+  (``var(S + D) - var(S)``), from the spread over the images;
 * ray bundles: one chain as the combined renderer builds it, for ``--seconds`` with its
   set-up; the error of its image plus BDPT's specular mean against the reference (less
   that mean's known noise) at half time and at the end, fitted per pixel as
@@ -56,7 +57,7 @@ def relative(image: np.ndarray, reference: np.ndarray, radius: int) -> np.ndarra
 def measure_bdpt(kernel_scene, reference, seconds: float, radius: int) -> dict:
     """One-sample BDPT images for ``seconds``: per-sample variances of the classes and the image's error."""
     height, width = reference.shape[:2]
-    sums = {key: np.zeros((height, width, 3)) for key in ("S", "D", "E", "SS", "TT")}
+    sums = {key: np.zeros((height, width, 3)) for key in ("S", "D", "E", "SS", "TT", "P", "PP")}
     start, n = time.perf_counter(), 0
     while time.perf_counter() - start < seconds:
         images = BDPTImages(kernel_scene)
@@ -69,13 +70,17 @@ def measure_bdpt(kernel_scene, reference, seconds: float, radius: int) -> dict:
         sums["E"] += images.image(EMISSION)
         sums["SS"] += smooth * smooth
         sums["TT"] += (smooth + specular) ** 2
+        splats = images.splat_image(SMOOTH)
+        sums["P"] += splats
+        sums["PP"] += splats * splats
         n += 1
     elapsed = time.perf_counter() - start
     smooth, specular, emission = sums["S"] / n, sums["D"] / n, sums["E"] / n
     var_smooth = (sums["SS"] / n - smooth**2) * n / (n - 1)
     var_both = (sums["TT"] / n - (smooth + specular) ** 2) * n / (n - 1)
     var_s = relative(var_smooth, reference, radius)
-    return dict(spp=n, cost=elapsed / (n * height * width), var_smooth=var_s,
+    var_splats = relative((sums["PP"] / n - (sums["P"] / n) ** 2) * n / (n - 1), reference, radius)
+    return dict(spp=n, cost=elapsed / (n * height * width), var_smooth=var_s, var_splats=np.minimum(var_splats, var_s),
                 var_specular=np.maximum(relative(var_both, reference, radius) - var_s, 0.0),
                 specular=specular, specular_noise=relative(np.maximum(var_both - var_smooth, 0.0), reference, radius) / n,
                 error=relative((smooth + specular + emission - reference) ** 2, reference, radius))
@@ -106,8 +111,9 @@ def measure_bundles(kernel_scene, reference, seconds: float, radius: int, specul
 
 def bound(bdpt: dict, bundles: dict, budget: float) -> tuple[float, float, float]:
     """The allocation's optimum for ``budget`` seconds: (relMSE, BDPT spp, iterations)."""
-    model = PixelVarianceModel(1.0 / np.maximum(bdpt["var_smooth"].ravel(), TINY), 1.0 / bundles["variance"].ravel(),
-                               None, bdpt["var_specular"].ravel(), bundles["floor"].ravel())
+    var_smooth = np.maximum(bdpt["var_smooth"].ravel(), TINY)
+    model = PixelVarianceModel(1.0 / var_smooth, 1.0 / bundles["variance"].ravel(), None, bdpt["var_specular"].ravel(),
+                               bundles["floor"].ravel(), np.minimum(bdpt["var_splats"].ravel(), var_smooth))
     found = solve_pixels(model, bdpt["cost"], bundles["cost"], budget, tolerance=1e-5)
     return float(model.pixel_variances(found.counts).mean()), float(found.sampler_counts.mean()), found.iterations
 
