@@ -171,6 +171,19 @@ def test_global_variance_falls_with_the_mean_count():
     assert found.variance == pytest.approx(model.value(found.counts))
 
 
+def test_gradient_without_any_sample_is_the_one_sided_derivative():
+    """At ``n = 0`` a pixel's first sample is the mean count's only one: ``dA_p / dn_p = 1 / (1 / c_p + g_p P)``."""
+    model, _ = random_model(5, 4, splats=True)
+    counts = np.append(np.zeros(4), 2.0)
+    value, gradient = model.value_and_gradient(counts)
+    step = 1e-7
+    for i in range(4):
+        e = np.zeros(5)
+        e[i] = step
+        numeric = (model.value(counts + e) - value) / step
+        assert gradient[i] == pytest.approx(numeric, rel=1e-4)
+
+
 def test_global_variance_must_fit_in_the_whole():
     with pytest.raises(ValueError, match="sampler_global_variance"):
         PixelVarianceModel([2.0], [1.0], sampler_global_variance=[0.6])
