@@ -113,7 +113,7 @@ def bound(bdpt: dict, bundles: dict, budget: float) -> tuple[float, float, float
     """The allocation's optimum for ``budget`` seconds: (relMSE, BDPT spp, iterations)."""
     var_smooth = np.maximum(bdpt["var_smooth"].ravel(), TINY)
     model = PixelVarianceModel(1.0 / var_smooth, 1.0 / bundles["variance"].ravel(), None, bdpt["var_specular"].ravel(),
-                               bundles["floor"].ravel(), np.minimum(bdpt["var_splats"].ravel(), var_smooth))
+                               bundles["floor"].ravel(), bdpt["var_splats"].ravel())  # at most var_smooth
     found = solve_pixels(model, bdpt["cost"], bundles["cost"], budget, tolerance=1e-5)
     return float(model.pixel_variances(found.counts).mean()), float(found.sampler_counts.mean()), found.iterations
 

@@ -597,10 +597,8 @@ class CombinedRenderer:
         # BDPT's splats fall with the mean count, not the pixel's own (C.1a): the model's global variance
         splats = np.minimum(pilot.var_splats, np.where(a > 0, 1.0 / np.where(a > 0, a, 1.0), 0.0))
         model = PixelVarianceModel(a.ravel(), b.ravel(), q, specular, fixed, splats.ravel())
-        if not model.covered.any():  # nothing to weigh: BDPT alone
-            rate = np.ones(a.shape)
-            self.planned = Plan(rate, 0.0, prefix_weight(bdpt_precision(rate, a, pilot.var_splats, 1.0), 0.0, b,
-                                                         pilot.var_fixed), 0.0, a, b)
+        if not model.covered.any():  # nothing to weigh: BDPT alone, at weight 1
+            self.planned = Plan(np.ones(a.shape), 0.0, np.ones(a.shape), 0.0, a, b)
             return self.planned
         found = solve_pixels(model, pilot.cost_bdpt, pilot.cost_iteration, round_budget, tolerance=1e-4)
         rate, iterations = found.sampler_counts.reshape(a.shape), found.iterations
