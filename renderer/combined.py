@@ -326,8 +326,8 @@ class CombinedRenderer:
     ``reuse_pilot`` (True: half of the pilot's BDPT batches enter the final image at the share
     of :meth:`pilot_share_of`, the other half measures), and the ray-bundle options ``patches``,
     ``lines``, ``eye_spp``, ``eye_per_iteration``, ``burn_in``, ``first_shot_eye`` (first-shot sample pairs per pixel)
-    and ``chains``, with the ray-bundle technique's defaults but one chain (see the comment at
-    ``bundle_options``). (One first-shot pair per eye
+    and ``chains`` (of the main run; the pilot runs one, which branches into them: see the
+    comment at ``bundle_options``), with the ray-bundle technique's defaults otherwise. (One first-shot pair per eye
     sample and 16 eye samples, the earlier defaults, left a fixed direct-light error that no
     weight removes: on cornell-box at 30 s the chain's own image had relMSE 0.0012 against
     0.00048 with 8 eye samples and 128 pairs, docs/combined.md.)
@@ -340,7 +340,7 @@ class CombinedRenderer:
                  cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,
-                 first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None, chains: int = 1):
+                 first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None, chains: int = 3):
         if weights not in WEIGHTINGS:
             raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
         if objective not in OBJECTIVES:
@@ -379,15 +379,14 @@ class CombinedRenderer:
         self.reuse_pilot = bool(reuse_pilot)
         if isinstance(chains, bool) or chains not in (1, 2, 3):
             raise ValueError(f"combined: chains must be 1, 2 or 3, got {chains!r}")
-        # One chain by default: the pilot's few iterations are the chain's burn-in and its
-        # variances' sample, and three chains would each get a third of them. Measured at 30 s
-        # with three: relMSE 0.0020 on cornell-box and 0.0114 on cornell-glossy against 0.0017
-        # and 0.0067 (third session); with the fourth session's chain, seeds 1-3 at 10,000
-        # patches, cornell-box 0.00063-0.00082 against 0.00053-0.00079 and cornell-glossy
-        # 0.0053-0.0074 against 0.0059-0.0229 (one single-chain run hit a heavy tail).
+        # The pilot runs one chain: its few iterations are the chain's burn-in and its
+        # variances' sample, and three chains would each get a third of them (measured at 30 s
+        # with three from the start: relMSE 0.0020 on cornell-box and 0.0114 on cornell-glossy
+        # against 0.0017 and 0.0067, third session). The main run's ``chains`` branch from it
+        # (:meth:`renderer.raybundle.RayBundleIteration.branch`), without a burn-in of their own.
+        self.main_chains = int(chains)
         self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in,
-                                   first_shot_eye=first_shot_eye,
-                                   eye_per_iteration=eye_per_iteration, chains=int(chains))
+                                   first_shot_eye=first_shot_eye, eye_per_iteration=eye_per_iteration, chains=1)
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
         self.pilot: Pilot | None = None
@@ -508,6 +507,8 @@ class CombinedRenderer:
         gap = max(BUNDLE_GAP * chain.chains, self.bundle_options["burn_in"] * chain.chains - chain.steps)
         for _ in range(gap):
             chain.step()
+        if self.main_chains > 1:
+            chain.branch(self.main_chains)
         cost_bdpt, cost_iteration = self.given_costs
         self.pilot = Pilot(var_bdpt, var_specular, var_bundles, var_fixed, mean, smooth, specular, smooth_splats,
                            specular_splats, light_paths, var_splats, mask,

@@ -368,8 +368,11 @@ class RayBundleIteration:
         self.iterations = 0  # iterations in the running average
         self.steps = 0  # iterations run, burn-in included
         self.lines_cast = 0
+        self._index_offset = 0  # added to ``steps`` to index the directions and shifts (:meth:`branch`)
+        self._burn_in_steps = self.burn_in * self.chains
         self.escaped_power = 0.0  # RGB power that left through the lines' ends, summed (layer 0 only, with layers)
         self.directions = [iteration_direction(self.seed, c, self.chains)[0] for c in range(self.chains)]
+        self._transferred = self.directions[0]  # the direction the flux last arrived along
         _, self.shift_x, self.shift_y = iteration_direction(self.seed, 0, self.chains)
         if self.layers != 0:
             for state, d in zip(self.states, self.directions):
@@ -377,14 +380,19 @@ class RayBundleIteration:
         self.setup_seconds = time.perf_counter() - start
 
     @property
+    def _chain(self) -> int:
+        """The chain whose turn the next step is."""
+        return (self.steps + self._index_offset) % self.chains
+
+    @property
     def state(self) -> np.ndarray:
-        """The state the next step transfers: that of chain ``steps mod chains``."""
-        return self.states[self.steps % self.chains]
+        """The state the next step transfers: that of the chain whose turn it is."""
+        return self.states[self._chain]
 
     @property
     def direction(self) -> np.ndarray:
         """The global direction of the next step (its chain's current direction)."""
-        return self.directions[self.steps % self.chains]
+        return self.directions[self._chain]
 
     @property
     def image(self) -> np.ndarray:
@@ -440,14 +448,47 @@ class RayBundleIteration:
 
     def _advance(self) -> None:
         """Step 4: draw the next direction and reflect the received flux towards it."""
-        chain = self.steps % self.chains
-        d_next = iteration_direction(self.seed, self.steps + self.chains, self.chains)[0]  # the chain's next step
+        chain = self._chain
+        index = self.steps + self._index_offset
+        d_next = iteration_direction(self.seed, index + self.chains, self.chains)[0]  # the chain's next step
         if self.layers != 0:
             bundle_reflect(self.kernel_scene, self.bundle, self.source, self.flux, self.directions[chain], d_next,
                            self.states[chain], self.layers or 0)
+        self._transferred = self.directions[chain]
         self.directions[chain] = d_next
         self.steps += 1
-        _, self.shift_x, self.shift_y = iteration_direction(self.seed, self.steps, self.chains)
+        _, self.shift_x, self.shift_y = iteration_direction(self.seed, index + 1, self.chains)
+
+    def branch(self, chains: int) -> None:
+        """Go on as ``chains`` chains (2 or 3) that all start from this one chain's state.
+
+        Each new chain reflects the flux the last step received towards a direction of its
+        own, so from here every chain is the single chain's iteration continued: each is
+        unbiased with respect to the same limit, and their turns are stratified (*Orthogonal
+        chains* in docs/raybundle.md) without a burn-in of their own. The step index jumps so
+        that the next turn takes the remaining axes of the frame the one chain's next direction
+        came from, and later turns frames no step used before. The combined renderer measures
+        its pilot on one chain (each step then is what its variances describe) and branches
+        for the main run.
+        """
+        if self.chains != 1:
+            raise ValueError(f"branch: expected a single chain to branch, this iteration has {self.chains}")
+        chains = _positive_int("chains", chains)
+        if not 2 <= chains <= 3:
+            raise ValueError(f"branch: expected 2 or 3 chains (the axes of one frame), got {chains!r}")
+        self.run_burn_in()
+        # step T of one chain used frame T; as chains' step T + (chains - 1) T it is frame T's first axis
+        self._index_offset = (chains - 1) * self.steps
+        self.chains = chains
+        index = self.steps + self._index_offset
+        for c in range(1, chains):
+            d = iteration_direction(self.seed, index + c, chains)[0]
+            state = self.states[0].copy()
+            if self.layers != 0:
+                bundle_reflect(self.kernel_scene, self.bundle, self.source, self.flux, self._transferred, d, state,
+                               self.layers or 0)
+            self.states.append(state)
+            self.directions.append(d)
 
     def _gathered_step(self) -> None:
         """One iteration; its eye image, without the emission seen directly, is left in ``_frame``."""
@@ -488,7 +529,7 @@ class RayBundleIteration:
 
     def run_burn_in(self) -> None:
         """Run the burn-in iterations (``burn_in`` per chain) if they have not run yet."""
-        while self.steps < self.burn_in * self.chains:
+        while self.steps < self._burn_in_steps:
             self._transfer()
             self._advance()
 

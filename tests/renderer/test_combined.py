@@ -304,7 +304,7 @@ def test_the_specular_variance_is_pooled_over_its_own_radius(mixed):
     assert np.any(pilot.var_specular > 0) and not np.allclose(pilot.var_specular, np.maximum(both - smooth, 0.0))
 
 
-def test_the_chain_count_reaches_the_ray_bundle_chain(diffuse_furnace):
+def test_the_main_runs_chains_branch_from_the_pilots_one(diffuse_furnace):
     engine = CombinedRenderer(diffuse_furnace, chains=2, **SMALL)
     engine.run_pilot()
     assert engine.bundles.chains == 2

@@ -302,6 +302,66 @@ def test_orthogonal_chains_take_uniform_independent_axes_of_random_frames():
     assert len({iteration_direction(5, 21 + c, 3)[1] for c in range(3)}) == 3
 
 
+def _glossy_room():
+    scene = scene_of_quads([box_quads(1.0, inward=True), box_quads(0.15, inward=False)], [False, True], size=12)
+    scene = scene._replace(materials=scene.materials._replace(kind=np.array([ROUGH_CONDUCTOR], np.int32),
+                                                              alpha=np.array([0.3])))
+    return prepare_scene(scene)[0]
+
+
+def _branched_pair(kernel_scene, seed, steps):
+    """Two equal one-chain iterations after ``steps`` steps; the second branched into three chains."""
+    pair = [RayBundleIteration(kernel_scene, patches=300, lines=24, eye_spp=1, chains=1, burn_in=4, seed=seed)
+            for _ in range(2)]
+    for engine in pair:
+        for _ in range(steps):
+            engine.step()
+    pair[1].branch(3)
+    return pair
+
+
+def test_a_branched_chain_goes_on_from_the_single_chain(one_thread):
+    kernel_scene = _glossy_room()
+    single, branched = _branched_pair(kernel_scene, 3, 7)
+    used = [iteration_direction(3, k)[0] for k in range(12)]  # the single chain's frames 0 .. 11
+    # chain 0 takes the single chain's next step as it was; the new chains the frame's other axes
+    turn = np.array(branched.directions)
+    np.testing.assert_allclose(turn @ turn.T, np.eye(3), atol=1e-12)
+    np.testing.assert_array_equal(turn[0], used[7])
+    assert np.array_equal(single.step(), branched.step())
+    branched.step(), branched.step()
+    later = np.array(branched.directions)  # the next turn's frame: one no step used before
+    assert min(np.abs(later @ np.array(used).T).max(axis=1)) < 1.0 - 1e-9
+    assert branched.chains == 3 and branched.steps == single.steps + 2
+    with pytest.raises(ValueError, match="branch"):
+        branched.branch(2)
+    with pytest.raises(ValueError, match="branch"):
+        RayBundleIteration(kernel_scene, patches=300, lines=4, eye_spp=1, chains=1, burn_in=0).branch(4)
+
+
+def test_the_new_chains_first_steps_have_the_single_chains_expectation(one_thread):
+    # The new chains start from the single chain's state, reflected towards their own
+    # directions (GGX walls, alpha 0.3: the reflected radiance depends on the direction). Paired
+    # by seed, the single chain's two steps after the branch point and the new chains' first
+    # steps share their expectation; the images' channel means differ by noise only. Over 100
+    # iid pairs, |t| < 6 on each channel fails a correct branch with probability below
+    # 3 * 2e-8 (Student t, 99 degrees of freedom). New chains left dark fail it (measured: |t|
+    # 9.6 to 13). A copy of the one chain's state, reflected towards its direction instead of
+    # theirs, is within the noise here (|t| about 1, also at alpha 0.05): averaged over uniform
+    # directions that error is of second order; the directions' test above pins the frame.
+    kernel_scene = _glossy_room()
+    differences = []
+    for seed in range(100):
+        single, branched = _branched_pair(kernel_scene, seed, 6)
+        single.step(), branched.step()
+        ahead = single.step().mean(axis=(0, 1)) + single.step().mean(axis=(0, 1))
+        new = branched.step().mean(axis=(0, 1)) + branched.step().mean(axis=(0, 1))
+        differences.append(new - ahead)
+    differences = np.array(differences)
+    t = differences.mean(axis=0) / (differences.std(axis=0, ddof=1) / math.sqrt(len(differences)))
+    assert np.all(np.abs(t) < 6.0), t
+
+
 def test_emission_image_agrees_with_the_eye_samples_emission_row_by_row():
     # The emission seen directly, from its own camera samples, and the emission the eye
     # samples see (another shift of the same sequence, so independent) estimate the same pixel
