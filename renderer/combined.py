@@ -55,9 +55,10 @@ from renderer.kernels.combined import EMISSION, KINDS, SEED, SMOOTH, SPECULAR, c
 from renderer.kernels.data import KernelScene
 from renderer.kernels.rng import mix64
 from renderer.raybundle import DEFAULT_EYE_SPP, DEFAULT_FIRST_SHOT_EYE, BatchMeans, RayBundleIteration
-from renderer.scene.model import BLEND, CONDUCTOR
+from renderer.scene.model import BLEND, CONDUCTOR, DIFFUSE
 
 WEIGHTINGS = ("prefix", "seed")
+GLOSSY_FIRST = ("bundles", "bdpt")  # who renders the paths first reflected by a non-Lambertian surface
 OBJECTIVES = ("relative", "absolute")
 SPLAT_BLOCKS = 8
 _PILOT_STREAM, _MAIN_STREAM, _BUNDLE_STREAM = 0x51, 0xA7, 0x3D
@@ -102,6 +103,12 @@ def masked_pool(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
         if np.all(covered > 0):
             return box_filter(np.where(mask, image, 0.0), radius) / covered
         radius += 1
+
+
+def has_glossy(kernel_scene: KernelScene) -> bool:
+    """Whether some triangle's material is not Lambertian (its paths may start with a glossy reflection)."""
+    mats = kernel_scene.materials
+    return bool(np.any(mats.kind[np.unique(kernel_scene.mesh.material)] != DIFFUSE))
 
 
 def has_mirror(kernel_scene: KernelScene) -> bool:
@@ -192,10 +199,11 @@ def sample_blocks(counts: np.ndarray, n_blocks: int) -> np.ndarray:
 class BDPTImages:
     """BDPT samples with per-pixel counts, kept by class (smooth, specular, seed-weighted)."""
 
-    def __init__(self, kernel_scene: KernelScene, heuristic: str = "power"):
+    def __init__(self, kernel_scene: KernelScene, heuristic: str = "power", glossy_first_specular: bool = False):
         if heuristic not in HEURISTICS:
             raise ValueError(f"combined: bdpt_heuristic must be one of {', '.join(HEURISTICS)}, got {heuristic!r}")
         self.kernel_scene = kernel_scene
+        self.glossy_first_specular = bool(glossy_first_specular)  # paths first reflected by a glossy surface
         self.tag, self.param = HEURISTICS[heuristic]
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
@@ -218,7 +226,7 @@ class BDPTImages:
         self._block_splats[...] = 0.0
         combined_pass(self.kernel_scene, np.uint64(seed), self.counts.copy(), counts,
                       sample_blocks(counts, SPLAT_BLOCKS), self.tag, self.param, n_bdpt,
-                      float(bundle_count), self.camera, self._block_splats, self.seed_weight, bad, rays)
+                      float(bundle_count), self.glossy_first_specular, self.camera, self._block_splats, self.seed_weight, bad, rays)
         self.splats += self._block_splats.sum(axis=0)
         self.counts += counts
         self.bad_samples += int(bad.sum())
@@ -327,7 +335,11 @@ class CombinedRenderer:
     of :meth:`pilot_share_of`, the other half measures), and the ray-bundle options ``patches``,
     ``lines``, ``eye_spp``, ``eye_per_iteration``, ``burn_in``, ``first_shot_eye`` (first-shot sample pairs per pixel)
     and ``chains`` (of the main run; the pilot runs one, which branches into them: see the
-    comment at ``bundle_options``), with the ray-bundle technique's defaults otherwise. (One first-shot pair per eye
+    comment at ``bundle_options``), with the ray-bundle technique's defaults otherwise;
+    ``glossy_first`` ("bdpt" with the prefix weights, "bundles" with the seed's, which weigh
+    every path and so need the ray bundles to render them all): who renders the paths of three
+    or more segments whose first reflection is at a non-Lambertian surface (docs/combined.md,
+    *Light reflected first by a glossy surface*). (One first-shot pair per eye
     sample and 16 eye samples, the earlier defaults, left a fixed direct-light error that no
     weight removes: on cornell-box at 30 s the chain's own image had relMSE 0.0012 against
     0.00048 with 8 eye samples and 128 pairs, docs/combined.md.)
@@ -340,13 +352,23 @@ class CombinedRenderer:
                  cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,
-                 first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None, chains: int = 3):
+                 first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None, chains: int = 3,
+                 glossy_first: str | None = None):
         if weights not in WEIGHTINGS:
             raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
+        if glossy_first is None:  # BDPT takes them wherever the weighting lets it (docs/combined.md)
+            glossy_first = "bundles" if weights == "seed" else "bdpt"
+        if glossy_first not in GLOSSY_FIRST:
+            raise ValueError(f"combined: glossy_first must be one of {', '.join(GLOSSY_FIRST)}, got {glossy_first!r}")
+        if glossy_first == "bdpt" and weights == "seed":
+            raise ValueError("combined: glossy_first='bdpt' needs the prefix weights (the seed weights weigh every "
+                             "path, so the ray bundles must render them all)")
+        self.glossy_first = glossy_first
+        glossy_to_bdpt = glossy_first == "bdpt"
         if objective not in OBJECTIVES:
             raise ValueError(f"combined: objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
         if min_spp is None:
-            min_spp = 1 if has_mirror(kernel_scene) else 0
+            min_spp = 1 if has_mirror(kernel_scene) or (glossy_to_bdpt and has_glossy(kernel_scene)) else 0
         for name, value, low in (("pilot_spp", pilot_spp, 2), ("pilot_iterations", pilot_iterations, 16),
                                  ("min_spp", min_spp, 0)):
             if isinstance(value, bool) or int(value) != value or value < low:
@@ -386,12 +408,13 @@ class CombinedRenderer:
         # (:meth:`renderer.raybundle.RayBundleIteration.branch`), without a burn-in of their own.
         self.main_chains = int(chains)
         self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in,
-                                   first_shot_eye=first_shot_eye, eye_per_iteration=eye_per_iteration, chains=1)
+                                   first_shot_eye=first_shot_eye, eye_per_iteration=eye_per_iteration, chains=1,
+                                   glossy_first=not glossy_to_bdpt)
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
         self.pilot: Pilot | None = None
         self.planned: Plan | None = None
-        self.bdpt = BDPTImages(kernel_scene, bdpt_heuristic)
+        self.bdpt = BDPTImages(kernel_scene, bdpt_heuristic, glossy_to_bdpt)
         self.bundles: RayBundleIteration | None = None
         self.bundle_total = np.zeros((self.height, self.width, 3))
         self.bundle_weighted = np.zeros((self.height, self.width, 3))
@@ -405,7 +428,7 @@ class CombinedRenderer:
     def compile(self) -> float:
         """Compile (or load) every kernel on empty work, so that the pilot times only rendering."""
         start = time.perf_counter()
-        BDPTImages(self.kernel_scene, self.bdpt_heuristic).add(0, np.zeros(self.height * self.width, dtype=np.int64))
+        BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular).add(0, np.zeros(self.height * self.width, dtype=np.int64))
         probe = RayBundleIteration(self.kernel_scene, patches=len(self.kernel_scene.mesh.triangles), lines=2,
                                    eye_spp=1, burn_in=0, incoming_terms=self.weights == "seed")
         probe.step_terms() if self.weights == "seed" else probe.step()
@@ -454,7 +477,7 @@ class CombinedRenderer:
         for batch in range(spp_cap):
             if batch >= batches:
                 break
-            images = BDPTImages(self.kernel_scene, self.bdpt_heuristic)
+            images = BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular)
             images.counts[:] = batch  # batch b takes sample index b of the pilot's pixels
             images.add(seed, mask.ravel().astype(np.int64))
             images.counts[:] = mask.ravel()

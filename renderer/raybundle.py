@@ -274,6 +274,11 @@ class RayBundleIteration:
         Compute the direct light once by light sampling (docs/raybundle.md, *First shot*)
         and iterate only the light reflected after it; ``False`` gives the plain iteration,
         whose source is the emission.
+    glossy_first
+        Iterate the light whose first reflection is at a patch of non-Lambertian material
+        (with the first shot: its source at such patches). ``False`` leaves every path of three
+        or more segments that starts so out of the image, for the combined renderer, whose BDPT
+        takes those paths (docs/combined.md, *Light reflected first by a glossy surface*).
     first_shot_eye, first_shot_patch
         Sample pairs of the first shot (a light sample and a cosine-weighted direction) per
         pixel (shared out over its eye samples, at least one each) and per patch.
@@ -285,7 +290,7 @@ class RayBundleIteration:
                  max_edge: float | None = None, lines: int | None = None, eye_spp: int = DEFAULT_EYE_SPP,
                  eye_per_iteration: int | None = None, gather: str = "ray", emission_spp: int = DEFAULT_EMISSION_SPP,
                  chains: int = DEFAULT_CHAINS, burn_in: int = DEFAULT_BURN_IN, incoming_terms: bool = False,
-                 first_shot: bool = True,
+                 first_shot: bool = True, glossy_first: bool = True,
                  first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, first_shot_patch: int = DEFAULT_FIRST_SHOT_PATCH,
                  seed: int = 0):
         start = time.perf_counter()
@@ -345,6 +350,12 @@ class RayBundleIteration:
         self.lines = default_lines(self.patches, self.bundle.radius) if lines is None else _positive_int("lines", lines)
         self.eye = eye_samples(kernel_scene, self.bundle, self.eye_spp, self.seed, first_shot_eye)
         self.source = patch_light_samples(kernel_scene, self.bundle, first_shot_patch, self.seed)
+        if glossy_first not in (True, False):
+            raise ValueError(f"glossy_first: expected True or False, got {glossy_first!r}")
+        if not glossy_first:
+            if not self.first_shot:
+                raise ValueError("glossy_first=False: needs the first shot (the source it leaves out)")
+            self.source.pdf_w[self.source.lambertian == 0] = 0.0  # no sample: no source at those patches
         if 0 <= max_depth < 2:  # no room for the direct light at the eye (two segments)
             self.eye.direct[:] = 0.0
         self.n_channels = ALL_CHANNELS if incoming_terms else RADIANCE_CHANNELS * max(1, self.layers or 1)

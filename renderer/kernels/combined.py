@@ -10,7 +10,11 @@ MIS weights); this kernel differs in what it records of each weighted strategy e
   lobe (a camera walk vertex ``1 .. t-2`` or a light walk vertex ``1 .. s-2`` with
   ``delta = 1``), else *smooth*. Ray bundles draw global directions, so their density of a
   specular path is zero (docs/raybundle.md): the combined renderer gives those to BDPT alone
-  and weights only the smooth class (docs/combined.md, eq. (C.1)).
+  and weights only the smooth class (docs/combined.md, eq. (C.1)). With
+  ``glossy_first_specular``, a path of three or more segments whose vertex next to the light has a non-Lambertian
+  material is *specular* too: the ray bundles built with ``glossy_first=False`` leave out
+  exactly those paths (their first-shot source is zero at such patches), so they are BDPT's
+  alone as well (docs/combined.md, *Light reflected first by a glossy surface*).
 * **the seed weight** (THEORY.md section 5, docs/combined.md eq. (C.5)), through the core's
   :func:`misseries.kernels.weights.seed_path_weights`. A camera sample is one path of the
   seed: its sums ``S_1 = sum c^2 p~`` and ``S_2 = sum c^2 p~^2 (2 pi)^j`` over its connected
@@ -37,6 +41,7 @@ import numpy as np
 from numba import prange
 
 from misseries.kernels.weights import seed_path_weights
+from renderer.scene.model import DIFFUSE
 
 from . import vec
 from .bdpt import (LIGHT_STREAM, connect, hit_emitter, local_direction, new_workspace, next_event,
@@ -73,6 +78,22 @@ def _mirror_flags(verts, n, flags):
 
 
 @jit_noalloc
+def _glossy_first(mats, cam, t, light, s):
+    """Whether the vertex next to the light of the path of strategy ``(s, t)`` is non-Lambertian.
+
+    It is light vertex 1 when the light walk has one (``s >= 2``), else the camera vertex the
+    light sample connects to (``s = 1``) or the one before the emitter the camera walk hit.
+    """
+    if s >= 2:
+        m = material(light, 1)
+    elif s == 1:
+        m = material(cam, t - 1)
+    else:
+        m = material(cam, t - 2)
+    return mats.kind[m] != DIFFUSE
+
+
+@jit_noalloc
 def _seed_weight(sum_bdpt, sum_bundles, n_bdpt, n_bundles, scratch):
     """BDPT's seed weight ``v_1 / (v_1 + v_2)``, ``v_k = N_k / S_k`` (eq. (C.5)), by the core's kernel.
 
@@ -98,7 +119,7 @@ def _add(images, kind, row, col, value, scale):
 
 @jit_noalloc
 def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag, param, n_bdpt_image, n_bundles,
-                    mirror_cam, mirror_light, scratch, camera, splat, seed_weight):
+                    glossy_first_specular, mirror_cam, mirror_light, scratch, camera, splat, seed_weight):
     """One pixel sample into ``camera[kind]`` and ``splat[kind]``; returns ``(rays, dropped)``."""
     mats, max_depth = scene.materials, scene.max_depth
     cap_cam = MAX_VERTICES if max_depth < 0 else min(MAX_VERTICES, max_depth + 1)
@@ -139,7 +160,8 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
             if not vec.is_finite(estimate):
                 dropped += 1
                 continue
-            specular = (t >= 3 and mirror_cam[t - 2]) or (s >= 3 and mirror_light[s - 2])
+            specular = ((t >= 3 and mirror_cam[t - 2]) or (s >= 3 and mirror_light[s - 2])
+                        or (glossy_first_specular and depth >= 3 and _glossy_first(mats, cam, t, light, s)))
             kind = EMISSION if depth == 1 else (SPECULAR if specular else SMOOTH)
             density = walk_density(cam, t - 2) * end_density * walk_density(light, s - 2)
             m = rgb_mean(estimate)
@@ -163,24 +185,26 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
 
 
 @jit
-def combined_pass(scene, seed, start, count, bounds, tag, param, n_bdpt_image, n_bundles, camera, block_splats,
-                  seed_weight, bad, rays):
+def combined_pass(scene, seed, start, count, bounds, tag, param, n_bdpt_image, n_bundles, glossy_first_specular,
+                  camera, block_splats, seed_weight, bad, rays):
     """Add samples ``start[p] .. start[p] + count[p] - 1`` of every pixel ``p`` (flat row-major index).
 
     Block ``b`` holds the pixels ``bounds[b] .. bounds[b + 1] - 1``. ``camera`` is [KINDS, H,
     W, 3], ``block_splats`` [B, KINDS, H, W, 3], ``seed_weight`` [H, W, 2]; ``n_bdpt_image``
-    [H, W] and ``n_bundles`` are the seed weights' ``N_1`` per pixel and ``N_2``. ``bad`` /
+    [H, W] and ``n_bundles`` are the seed weights' ``N_1`` per pixel and ``N_2``;
+    ``glossy_first_specular`` puts the paths first reflected by a non-Lambertian surface in the
+    specular class (the module's docstring). ``bad`` /
     ``rays`` count per pixel.
     """
     _combined_pass_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
                             scene.max_depth, scene.rr_depth, seed, start, count, bounds, tag, param, n_bdpt_image,
-                            n_bundles, camera, block_splats, seed_weight, bad, rays)
+                            n_bundles, glossy_first_specular, camera, block_splats, seed_weight, bad, rays)
 
 
 @parallel_jit
 def _combined_pass_parallel(mesh, materials, emitters, bvh, lights, camera_data, max_depth, rr_depth, seed, start,
-                            count, bounds, tag, param, n_bdpt_image, n_bundles, camera, block_splats, seed_weight, bad,
-                            rays):
+                            count, bounds, tag, param, n_bdpt_image, n_bundles, glossy_first_specular, camera,
+                            block_splats, seed_weight, bad, rays):
     width = camera_data.width
     n_blocks = block_splats.shape[0]
     for b in prange(n_blocks):
@@ -196,7 +220,8 @@ def _combined_pass_parallel(mesh, materials, emitters, bvh, lights, camera_data,
             for s in range(start[pixel], start[pixel] + count[pixel]):
                 key = sample_key(seed, pixel, s)
                 traced, dropped = combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag,
-                                                  param, n_bdpt_image, n_bundles, mirror_cam, mirror_light, scratch,
+                                                  param, n_bdpt_image, n_bundles, glossy_first_specular, mirror_cam,
+                                                  mirror_light, scratch,
                                                   camera, splat, seed_weight)
                 rays[pixel] += traced
                 bad[pixel] += dropped

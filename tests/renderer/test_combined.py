@@ -27,7 +27,7 @@ from renderer.kernels.combined import EMISSION, SEED, SMOOTH, SPECULAR
 from renderer.kernels.data import prepare_scene
 from renderer.render import render
 from tests.conftest import long_scale
-from tests.renderer.handmade import blend, conductor, diffuse, furnace, materials
+from tests.renderer.handmade import blend, conductor, diffuse, furnace, materials, rough
 from tests.renderer.raybundle_scenes import ALBEDO, LE, enclosure
 
 FALSE_FAILURE = 1e-6
@@ -69,6 +69,29 @@ def test_the_classes_add_up_to_bdpt_sample_for_sample(mixed):
     np.testing.assert_allclose(images.image(SMOOTH) + images.image(SPECULAR) + images.image(EMISSION), film.mean(),
                                rtol=1e-10, atol=1e-12)
     assert images.image(SPECULAR).mean() > 0.05 * film.mean().mean()
+
+
+def glossy_furnace():
+    """Closed cube, walls emit 1 and reflect by a 50/50 blend of 0.5-diffuse and GGX (alpha 0.2): no mirror lobe."""
+    rows = [diffuse((0.5, 0.5, 0.5)), rough((0.5, 0.5, 0.5), 0.2), blend(0, 1, 0.5)]
+    scene = furnace(width=6, height=6)
+    return scene._replace(materials=materials(rows), mesh=scene.mesh._replace(material=np.full_like(
+        scene.mesh.material, 2)))
+
+
+def test_glossy_first_paths_move_from_the_smooth_class_to_the_specular_one():
+    """Sample for sample: the smooth class without the split is the smooth and specular ones with it."""
+    kernel_scene = prepare_scene(glossy_furnace())[0]
+    plain, split = BDPTImages(kernel_scene), BDPTImages(kernel_scene, glossy_first_specular=True)
+    for images in (plain, split):
+        images.add(5, np.full(36, 3, dtype=np.int64))
+    assert np.all(plain.image(SPECULAR) == 0.0)  # no mirror lobe
+    np.testing.assert_allclose(split.image(SMOOTH) + split.image(SPECULAR), plain.image(SMOOTH), rtol=1e-10,
+                               atol=1e-12)
+    np.testing.assert_array_equal(split.image(EMISSION), plain.image(EMISSION))
+    # every wall is glossy: only the paths of two segments stay smooth (the walls' light reflected
+    # once, a Le with the albedo a just below 0.5); the longer ones, a^2 / (1 - a) Le, move
+    assert split.image(SPECULAR).mean() > 0.3 and split.image(SMOOTH).mean() > 0.3
 
 
 def test_a_scene_without_mirrors_has_no_specular_class(diffuse_furnace):
@@ -228,6 +251,10 @@ def test_bad_options_are_refused(mixed):
     for chains in (0, 4, True):
         with pytest.raises(ValueError, match="chains"):
             CombinedRenderer(mixed, chains=chains)
+    with pytest.raises(ValueError, match="glossy_first"):
+        CombinedRenderer(mixed, glossy_first="both")
+    with pytest.raises(ValueError, match="prefix"):
+        CombinedRenderer(mixed, glossy_first="bdpt", weights="seed")
     for name, radius in (("pool_specular", -1), ("pool_bdpt", 1.5), ("pool_bundles", True)):
         with pytest.raises(ValueError, match=name):
             CombinedRenderer(mixed, **{name: radius})

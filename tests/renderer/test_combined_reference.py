@@ -63,8 +63,8 @@ def block_threshold(block_channels: int) -> float:
     return float(stats.t.isf(per_test / 2.0, RENDERS - 1))
 
 
-def one_render(kernel_scene, seed: int, rounds: int) -> dict:
-    engine = CombinedRenderer(kernel_scene, seed=seed, **OPTIONS)
+def one_render(kernel_scene, seed: int, rounds: int, glossy_first: str) -> dict:
+    engine = CombinedRenderer(kernel_scene, seed=seed, glossy_first=glossy_first, **OPTIONS)
     engine.run_pilot()
     engine.plan()
     engine.run_rounds(rounds)
@@ -77,11 +77,12 @@ def one_render(kernel_scene, seed: int, rounds: int) -> dict:
 
 
 @pytest.mark.long
-def test_combined_prefix_image_matches_the_reference_and_wrong_weights_do_not():
+@pytest.mark.parametrize("glossy_first", ["bundles", "bdpt"])
+def test_combined_prefix_image_matches_the_reference_and_wrong_weights_do_not(glossy_first):
     scene, _ = downsampled(load_builtin(NAME), reference(NAME), BINNING)
     kernel_scene, _ = prepare_scene(scene)
     rounds = max(8, round(32 * long_scale()))
-    renders = [one_render(kernel_scene, seed, rounds) for seed in range(RENDERS)]
+    renders = [one_render(kernel_scene, seed, rounds, glossy_first) for seed in range(RENDERS)]
     ref, ref_relmse = reference(NAME), meta(NAME)["estimated_reference_relmse"]
 
     def compare(kind):

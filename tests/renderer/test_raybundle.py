@@ -362,6 +362,24 @@ def test_the_new_chains_first_steps_have_the_single_chains_expectation(one_threa
     assert np.all(np.abs(t) < 6.0), t
 
 
+def test_without_the_glossy_first_paths_only_the_non_lambertian_patches_lose_their_source():
+    # In the GGX room every patch loses its first-shot source (so its first state is dark); in
+    # the diffuse enclosure nothing changes at all.
+    kernel_scene = _glossy_room()
+    for scene, changed in ((kernel_scene, True), (prepare_scene(enclosure())[0], False)):
+        full, split = (RayBundleIteration(scene, patches=300, lines=8, eye_spp=1, chains=1, burn_in=0, seed=2,
+                                          glossy_first=g) for g in (True, False))
+        glossy = full.source.lambertian == 0
+        assert glossy.any() == changed
+        assert np.all(split.source.pdf_w[glossy] == 0.0)
+        np.testing.assert_array_equal(split.source.pdf_w[~glossy], full.source.pdf_w[~glossy])
+        np.testing.assert_array_equal(split.states[0][~glossy], full.states[0][~glossy])
+        assert np.all(split.states[0][glossy] == 0.0)
+        assert not changed or full.states[0][glossy].max() > 0.0
+    with pytest.raises(ValueError, match="glossy_first"):
+        RayBundleIteration(kernel_scene, patches=300, lines=8, eye_spp=1, first_shot=False, glossy_first=False)
+
+
 def test_emission_image_agrees_with_the_eye_samples_emission_row_by_row():
     # The emission seen directly, from its own camera samples, and the emission the eye
     # samples see (another shift of the same sequence, so independent) estimate the same pixel
