@@ -208,8 +208,10 @@ class BDPTImages:
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
         self.camera = np.zeros((KINDS, self.height, self.width, 3))
-        self.splats = np.zeros((KINDS, self.height, self.width, 3))
+        # each block's splats, summed over the passes; zeroing and adding up 8 images of every
+        # class after each pass cost 50 ms a pass at 256 x 256 (a third of a pilot batch's time)
         self._block_splats = np.zeros((SPLAT_BLOCKS, KINDS, self.height, self.width, 3))
+        self._splats = None  # their sum, kept until the next pass
         self.seed_weight = np.zeros((self.height, self.width, 2))
         self.counts = np.zeros(self.height * self.width, dtype=np.int64)
         self.bad_samples = 0
@@ -223,14 +225,27 @@ class BDPTImages:
             seed_counts, dtype=np.float64).reshape(self.height, self.width)
         bad = np.zeros(counts.shape[0], dtype=np.int64)
         rays = np.zeros(counts.shape[0], dtype=np.int64)
-        self._block_splats[...] = 0.0
         combined_pass(self.kernel_scene, np.uint64(seed), self.counts.copy(), counts,
-                      sample_blocks(counts, SPLAT_BLOCKS), self.tag, self.param, n_bdpt,
-                      float(bundle_count), self.glossy_first_specular, self.camera, self._block_splats, self.seed_weight, bad, rays)
-        self.splats += self._block_splats.sum(axis=0)
+                      sample_blocks(counts, SPLAT_BLOCKS), self.tag, self.param, n_bdpt, float(bundle_count),
+                      self.glossy_first_specular, self.camera, self._block_splats, self.seed_weight, bad, rays)
+        self._splats = None
         self.counts += counts
         self.bad_samples += int(bad.sum())
         self.rays += int(rays.sum())
+
+    def clear(self) -> None:
+        """Drop every sample (the arrays are kept: their memory is touched already)."""
+        for values in (self.camera, self._block_splats, self.seed_weight, self.counts):
+            values[...] = 0
+        self._splats = None
+        self.bad_samples = self.rays = 0
+
+    @property
+    def splats(self) -> np.ndarray:
+        """Splat sums per class [KINDS, H, W, 3]: the blocks' added in a fixed order (thread-count independent)."""
+        if self._splats is None:
+            self._splats = self._block_splats.sum(axis=0)
+        return self._splats
 
     def image(self, kind: int) -> np.ndarray:
         """Mean of class ``kind``: camera side per own sample count, splats per light path."""
@@ -428,7 +443,8 @@ class CombinedRenderer:
     def compile(self) -> float:
         """Compile (or load) every kernel on empty work, so that the pilot times only rendering."""
         start = time.perf_counter()
-        BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular).add(0, np.zeros(self.height * self.width, dtype=np.int64))
+        empty = np.zeros(self.height * self.width, dtype=np.int64)
+        BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular).add(0, empty)
         probe = RayBundleIteration(self.kernel_scene, patches=len(self.kernel_scene.mesh.triangles), lines=2,
                                    eye_spp=1, burn_in=0, incoming_terms=self.weights == "seed")
         probe.step_terms() if self.weights == "seed" else probe.step()
@@ -474,12 +490,19 @@ class CombinedRenderer:
         smooth, specular, emission, smooth_splats, specular_splats = [], [], [], [], []
         spp_cap, iterations_cap = self.pilot_caps()
         batches = spp_cap
+        # one set of images for every batch, cleared in between: the time of the passes after
+        # the first is BDPT's cost per sample as the main run pays it (a fresh set's first pass
+        # also pays for touching its memory, and a pilot batch's pass is small)
+        images = BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular)
+        pass_seconds = []
         for batch in range(spp_cap):
             if batch >= batches:
                 break
-            images = BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular)
+            images.clear()
             images.counts[:] = batch  # batch b takes sample index b of the pilot's pixels
+            started = time.perf_counter()
             images.add(seed, mask.ravel().astype(np.int64))
+            pass_seconds.append(time.perf_counter() - started)
             images.counts[:] = mask.ravel()
             smooth.append(images.image(SMOOTH))
             specular.append(images.image(SPECULAR))
@@ -488,8 +511,7 @@ class CombinedRenderer:
             specular_splats.append(images.splat_image(SPECULAR))
             if batch == 0 and share is not None:
                 batches = min(spp_cap, max(2, int(share / (time.perf_counter() - start))))
-        bdpt_seconds = time.perf_counter() - start
-        pixel_samples = len(smooth) * int(mask.sum())
+        bdpt_cost = float(np.mean(pass_seconds[1:])) / int(mask.sum())  # seconds per sample; 2 batches or more
         measuring = len(smooth) - len(smooth) // 2 if self.reuse_pilot and len(smooth) >= 3 else len(smooth)
         # what the main run's BDPT part holds: the emission seen directly only for the seed weights
         reused = [a + b + (c if self.weights == "seed" else 0.0)
@@ -535,7 +557,7 @@ class CombinedRenderer:
         cost_bdpt, cost_iteration = self.given_costs
         self.pilot = Pilot(var_bdpt, var_specular, var_bundles, var_fixed, mean, smooth, specular, smooth_splats,
                            specular_splats, light_paths, var_splats, mask,
-                           cost_bdpt or bdpt_seconds / pixel_samples, cost_iteration or iteration_seconds,
+                           cost_bdpt or bdpt_cost, cost_iteration or iteration_seconds,
                            time.perf_counter() - start, setup_seconds, reused_image, len(reused))
         return self.pilot
 

@@ -5,8 +5,10 @@ time budget; the panel shows, as the seed's figure does, BDPT, weighted BDPT and
 image above, ray bundles and weighted ray bundles below, plus the two weight images (BDPT's
 and the ray bundles' share per pixel, black 0, white 1) and, for a built-in scene, Mitsuba's
 reference. Radiance tiles share one exposure; every tile is labelled with its relMSE when a
-reference is known (the weighted tiles are parts of a sum, so they get none). The PNG is
-written atomically.
+reference is known (the weighted tiles are parts of a sum, so they get none). With the prefix
+weights' default ``glossy_first=bdpt`` the ray-bundle tiles lack the light first reflected by
+a glossy surface, which is BDPT's alone (docs/combined.md); ``--option glossy_first=bundles``
+shows the ray bundles' whole image. The PNG is written atomically.
 """
 
 from __future__ import annotations
