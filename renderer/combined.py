@@ -445,8 +445,11 @@ class CombinedRenderer:
         start = time.perf_counter()
         empty = np.zeros(self.height * self.width, dtype=np.int64)
         BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular).add(0, empty)
+        # one first-shot pair and one emission sample per pixel: the kernels are those of the
+        # real chain, but the default 128 pairs and 64 samples made this probe cost 3-4 s a render
         probe = RayBundleIteration(self.kernel_scene, patches=len(self.kernel_scene.mesh.triangles), lines=2,
-                                   eye_spp=1, burn_in=0, incoming_terms=self.weights == "seed")
+                                   eye_spp=1, burn_in=0, incoming_terms=self.weights == "seed", first_shot_eye=1,
+                                   emission_spp=1, glossy_first=self.bundle_options["glossy_first"])
         probe.step_terms() if self.weights == "seed" else probe.step()
         # the allocation's KKT kernels (a pixel with a specular part takes them)
         solve_pixels(PixelVarianceModel([1.0, 1.0], [1.0, 1.0], None, [1.0, 0.0]), 1.0, 1.0, 10.0)
