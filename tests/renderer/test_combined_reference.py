@@ -15,6 +15,11 @@ built from the same renders must not:
   (Weighting the specular class like the smooth one, ``w D``, is caught only by the pixel
   test, with 98.8% of the pixels passing against the 99% asked: too close to call a check.)
 
+Both settings of ``glossy_first`` are checked: with ``bdpt`` (the default) the paths first
+reflected by the glossy floor and wall are in the specular class and out of the ray bundles'
+image, so a class rule that differed between the two sides would show as a missing or doubled
+part of the glossy light.
+
 The film is 4 x 4 times smaller than the reference's (its pixels are exactly the reference's
 4 x 4 means, box filter). Error bars come from ``RENDERS`` independent renders (seeds 0, 1,
 ...; each with its own pilot, allocation and main run; given costs make the allocation
