@@ -367,7 +367,7 @@ class CombinedRenderer:
                  cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,
-                 first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None, chains: int = 3,
+                 first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None, chains: int = 1,
                  glossy_first: str | None = None):
         if weights not in WEIGHTINGS:
             raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
