@@ -378,7 +378,6 @@ class CombinedRenderer:
         if glossy_first == "bdpt" and weights == "seed":
             raise ValueError("combined: glossy_first='bdpt' needs the prefix weights (the seed weights weigh every "
                              "path, so the ray bundles must render them all)")
-        self.glossy_first = glossy_first
         glossy_to_bdpt = glossy_first == "bdpt"
         if objective not in OBJECTIVES:
             raise ValueError(f"combined: objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")

@@ -11,10 +11,11 @@ MIS weights); this kernel differs in what it records of each weighted strategy e
   ``delta = 1``), else *smooth*. Ray bundles draw global directions, so their density of a
   specular path is zero (docs/raybundle.md): the combined renderer gives those to BDPT alone
   and weights only the smooth class (docs/combined.md, eq. (C.1)). With
-  ``glossy_first_specular``, a path of three or more segments whose vertex next to the light has a non-Lambertian
-  material is *specular* too: the ray bundles built with ``glossy_first=False`` leave out
-  exactly those paths (their first-shot source is zero at such patches), so they are BDPT's
-  alone as well (docs/combined.md, *Light reflected first by a glossy surface*).
+  ``glossy_first_specular``, a path of three or more segments whose vertex next to the light
+  has a non-Lambertian material is *specular* too: the ray bundles built with
+  ``glossy_first=False`` leave out exactly those paths (their first-shot source is zero at
+  such patches), so they are BDPT's alone as well (docs/combined.md, *Light reflected first
+  by a glossy surface*).
 * **the seed weight** (THEORY.md section 5, docs/combined.md eq. (C.5)), through the core's
   :func:`misseries.kernels.weights.seed_path_weights`. A camera sample is one path of the
   seed: its sums ``S_1 = sum c^2 p~`` and ``S_2 = sum c^2 p~^2 (2 pi)^j`` over its connected
