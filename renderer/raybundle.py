@@ -480,7 +480,7 @@ class RayBundleIteration:
         that the next turn takes the remaining axes of the frame the one chain's next direction
         came from, and later turns frames no step used before. The combined renderer measures
         its pilot on one chain (each step then is what its variances describe) and branches
-        for the main run.
+        when its main run is to have more (``chains``).
         """
         if self.chains != 1:
             raise ValueError(f"branch: expected a single chain to branch, this iteration has {self.chains}")
