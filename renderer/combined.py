@@ -5,8 +5,8 @@ The seed's section 7, in four steps:
 1. **Pilot** (its own seeds, so the weights do not depend on the main run): ``pilot_spp``
    independent BDPT images on every ``pilot_stride``-th row and column, and the first
    iterations of the ray-bundle chain, with batch means. They give per pixel the per-sample
-   variances of BDPT's smooth class ``var_b`` and of what its specular class adds
-   ``var_d``, the per-iteration variance ``var_r`` of the ray bundles (iterations are
+   variances of BDPT's smooth and direct classes ``var_b`` (together for the plan, apart for
+   the weights) and of what its specular class adds ``var_d``, the per-iteration variance ``var_r`` of the ray bundles (iterations are
    correlated: ``var_r = M x`` the batch-mean variance of the mean), and the costs ``c_b``
    (seconds per BDPT pixel sample) and ``c_r`` (seconds per iteration). The chain is built
    once (set-up timed apart) and goes on as the main run's chain.
@@ -21,13 +21,16 @@ The seed's section 7, in four steps:
    has its specular class, else 0).
 4. **Weighted sum**, by ``weights``:
 
-   * ``"prefix"`` (default): eq. (C.1), ``I(p) = E_r(p) + D_b(p) + w(p) S_b(p) + (1 - w(p)) (R(p) - E_r(p))``
-     with ``D_b`` / ``S_b`` BDPT's specular / smooth classes (:mod:`renderer.kernels.combined`),
-     ``R`` the ray-bundle image, ``E_r`` its emission seen directly (a term of its own, the ray
-     bundles' alone: :meth:`CombinedRenderer._bundle_emission`) and the inverse-variance first-hit weight
-     ``w = n_p a_p / (n_p a_p + M b_p)`` at the counts done; ``a, b`` come from the pilot and the
-     counts from the plan and the number of rounds, never from the main run's sample values,
-     so the sum is unbiased with respect to the ray bundles' patch-discretized limit.
+   * ``"prefix"`` (default): eq. (C.1), ``I(p) = E_r + D_b + w_2 X_b + (1 - w_2) F_r + w S_b + (1 - w) G_r``
+     with ``D_b`` / ``X_b`` / ``S_b`` BDPT's specular / direct (two segments) / smooth classes
+     (:mod:`renderer.kernels.combined`), ``E_r`` the ray bundles' emission seen directly (a term
+     of its own, theirs alone: :meth:`CombinedRenderer._bundle_emission`), ``F_r`` their first
+     shot at the eye (the paths of two segments) and ``G_r`` the rest of their image, and the
+     inverse-variance first-hit weights ``w = n_p a_p / (n_p a_p + M b_p)`` and ``w_2`` (BDPT's
+     direct class against the first shot) at the counts done; the variances come from the
+     pilot and the counts from the plan and the number of rounds, never from the main run's
+     sample values, so the sum is unbiased with respect to the ray bundles' patch-discretized
+     limit.
    * ``"seed"``: the seed's path-level weights (eq. (C.5)) on every BDPT path and ray-bundle
      eye sample, with ``N_1 = n_p`` and ``N_2 = M``. Biased in general (THEORY.md section 3).
 
@@ -51,14 +54,14 @@ from misseries.allocation.pixels import PixelVarianceModel, solve_pixels
 from renderer.adapters.raybundle import seed_weights
 from renderer.bdpt import HEURISTICS
 from renderer.compare import RELMSE_EPSILON
-from renderer.kernels.combined import EMISSION, KINDS, SEED, SMOOTH, SPECULAR, combined_pass
+from renderer.kernels.combined import DIRECT, EMISSION, KINDS, SEED, SMOOTH, SPECULAR, combined_pass
 from renderer.kernels.data import KernelScene
 from renderer.kernels.rng import mix64
 from renderer.raybundle import DEFAULT_EYE_SPP, DEFAULT_FIRST_SHOT_EYE, BatchMeans, RayBundleIteration
 from renderer.scene.model import BLEND, CONDUCTOR, DIFFUSE
 
 WEIGHTINGS = ("prefix", "seed")
-GLOSSY_FIRST = ("bundles", "bdpt")  # who renders the paths first reflected by a non-Lambertian surface
+GLOSSY_FIRST = ("bundles", "bdpt")  # who renders the light first reflected by a glossy lobe
 OBJECTIVES = ("relative", "absolute")
 SPLAT_BLOCKS = 8
 _PILOT_STREAM, _MAIN_STREAM, _BUNDLE_STREAM = 0x51, 0xA7, 0x3D
@@ -197,13 +200,13 @@ def sample_blocks(counts: np.ndarray, n_blocks: int) -> np.ndarray:
 
 
 class BDPTImages:
-    """BDPT samples with per-pixel counts, kept by class (smooth, specular, seed-weighted)."""
+    """BDPT samples with per-pixel counts, kept by class (smooth, specular, emission, direct, seed-weighted)."""
 
     def __init__(self, kernel_scene: KernelScene, heuristic: str = "power", glossy_first_specular: bool = False):
         if heuristic not in HEURISTICS:
             raise ValueError(f"combined: bdpt_heuristic must be one of {', '.join(HEURISTICS)}, got {heuristic!r}")
         self.kernel_scene = kernel_scene
-        self.glossy_first_specular = bool(glossy_first_specular)  # paths first reflected by a glossy surface
+        self.glossy_first_specular = bool(glossy_first_specular)  # light first reflected by a glossy lobe: specular
         self.tag, self.param = HEURISTICS[heuristic]
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
@@ -286,17 +289,25 @@ def one_sample_variance(images: np.ndarray, splats: np.ndarray, light_paths: flo
 class Pilot:
     """What the pilot measured: per-pixel variances and means, costs, seconds."""
 
-    var_bdpt: np.ndarray  # per-sample variance of BDPT's smooth class, [H, W]
-    var_specular: np.ndarray  # per-sample variance BDPT's specular class adds, var(D + S) - var(S), [H, W]
+    var_bdpt: np.ndarray  # per-sample variance of BDPT's smooth and direct classes together (the plan's), [H, W]
+    var_specular: np.ndarray  # per-sample variance BDPT's specular class adds, var(D + S + X) - var(S + X), [H, W]
     var_bundles: np.ndarray  # per-iteration variance of the ray-bundle image, [H, W]
-    var_fixed: np.ndarray  # iteration floor: the fixed part's variance (first shot, eye samples) + squared bias, [H, W]
-    mean: np.ndarray  # BDPT pilot mean (both classes), [H, W, 3]
+    var_fixed: np.ndarray  # the plan's iteration floor: var_first_shot + var_bias, [H, W]
+    var_first_shot: np.ndarray  # variance of the ray bundles' first shot at the eye (fixed for the run), [H, W]
+    var_bias: np.ndarray  # squared bias of the rest of the ray-bundle image (their patch limit), [H, W]
+    var_smooth: np.ndarray  # per-sample variance of BDPT's smooth class (three or more segments), [H, W]
+    var_direct: np.ndarray  # per-sample variance of BDPT's direct class (two segments), [H, W]
+    mean: np.ndarray  # BDPT pilot mean (every class), [H, W, 3]
     smooth_batches: np.ndarray  # [B, H, W, 3] one-sample images of the smooth class (the measuring batches)
+    direct_batches: np.ndarray  # [B, H, W, 3]
     specular_batches: np.ndarray  # [B, H, W, 3]
     smooth_splats: np.ndarray  # [B, H, W, 3] their light-tracing parts (one_sample_variance)
+    direct_splats: np.ndarray  # [B, H, W, 3]
     specular_splats: np.ndarray  # [B, H, W, 3]
     light_paths: float  # light paths per pixel of one batch: the share of pixels it samples
     var_splats: np.ndarray  # the light-tracing part of var_bdpt, [H, W] (bdpt_precision)
+    var_smooth_splats: np.ndarray  # ... of var_smooth
+    var_direct_splats: np.ndarray  # ... of var_direct
     mask: np.ndarray  # [H, W] the pixels the BDPT pilot sampled
     cost_bdpt: float  # seconds per BDPT pixel sample
     cost_iteration: float  # seconds per ray-bundle iteration
@@ -312,7 +323,6 @@ class Plan:
 
     bdpt_rate: np.ndarray  # [H, W]
     iterations_rate: float
-    weight_bdpt: np.ndarray  # prefix weight of BDPT's smooth class, [H, W]
     predicted_variance: float  # objective per round's budget
     precision_bdpt: np.ndarray  # a_p = 1 / var_b, guarded, [H, W]
     precision_bundles: np.ndarray  # b_p = 1 / var_r, guarded, [H, W]
@@ -353,8 +363,8 @@ class CombinedRenderer:
     comment at ``bundle_options``), with the ray-bundle technique's defaults otherwise;
     ``glossy_first`` ("bdpt" with the prefix weights, "bundles" with the seed's, which weigh
     every path and so need the ray bundles to render them all): who renders the paths of three
-    or more segments whose first reflection is at a non-Lambertian surface (docs/combined.md,
-    *Light reflected first by a glossy surface*). (One first-shot pair per eye
+    or more segments whose first reflection is by a glossy lobe (docs/combined.md, *Light
+    reflected first by a glossy surface*). (One first-shot pair per eye
     sample and 16 eye samples, the earlier defaults, left a fixed direct-light error that no
     weight removes: on cornell-box at 30 s the chain's own image had relMSE 0.0012 against
     0.00048 with 8 eye samples and 128 pairs, docs/combined.md.)
@@ -431,6 +441,7 @@ class CombinedRenderer:
         self.bdpt = BDPTImages(kernel_scene, bdpt_heuristic, glossy_to_bdpt)
         self.bundles: RayBundleIteration | None = None
         self.bundle_total = np.zeros((self.height, self.width, 3))
+        self.bundle_direct = np.zeros_like(self.bundle_total)  # the first shot's part of bundle_total
         self.bundle_weighted = np.zeros((self.height, self.width, 3))
         self.bundle_weight = np.zeros((self.height, self.width))
         self.bundle_iterations = 0
@@ -489,7 +500,7 @@ class CombinedRenderer:
         setup_seconds = time.perf_counter() - start
         start = time.perf_counter()
         mask = self._pilot_mask()
-        smooth, specular, emission, smooth_splats, specular_splats = [], [], [], [], []
+        smooth, direct, specular, emission, smooth_splats, direct_splats, specular_splats = [], [], [], [], [], [], []
         spp_cap, iterations_cap = self.pilot_caps()
         batches = spp_cap
         # one set of images for every batch, cleared in between: the time of the passes after
@@ -506,31 +517,35 @@ class CombinedRenderer:
             images.add(seed, mask.ravel().astype(np.int64))
             pass_seconds.append(time.perf_counter() - started)
             images.counts[:] = mask.ravel()
-            smooth.append(images.image(SMOOTH))
-            specular.append(images.image(SPECULAR))
+            for kind, kept, splats in ((SMOOTH, smooth, smooth_splats), (DIRECT, direct, direct_splats),
+                                       (SPECULAR, specular, specular_splats)):
+                kept.append(images.image(kind))
+                splats.append(images.splat_image(kind))
             emission.append(images.image(EMISSION))
-            smooth_splats.append(images.splat_image(SMOOTH))
-            specular_splats.append(images.splat_image(SPECULAR))
             if batch == 0 and share is not None:
                 batches = min(spp_cap, max(2, int(share / (time.perf_counter() - start))))
         bdpt_cost = float(np.mean(pass_seconds[1:])) / int(mask.sum())  # seconds per sample; 2 batches or more
         measuring = len(smooth) - len(smooth) // 2 if self.reuse_pilot and len(smooth) >= 3 else len(smooth)
         # what the main run's BDPT part holds: the emission seen directly only for the seed weights
-        reused = [a + b + (c if self.weights == "seed" else 0.0)
-                  for a, b, c in zip(smooth[measuring:], specular[measuring:], emission[measuring:])]
+        reused = [a + b + c + (e if self.weights == "seed" else 0.0)
+                  for a, b, c, e in zip(smooth[measuring:], direct[measuring:], specular[measuring:], emission[measuring:])]
         reused_image = np.mean(reused, axis=0) if reused else np.zeros((self.height, self.width, 3))
-        smooth, specular = np.array(smooth[:measuring]), np.array(specular[:measuring])
-        smooth_splats, specular_splats = np.array(smooth_splats[:measuring]), np.array(specular_splats[:measuring])
+        smooth, direct, specular = (np.array(v[:measuring]) for v in (smooth, direct, specular))
+        smooth_splats, direct_splats, specular_splats = (np.array(v[:measuring])
+                                                         for v in (smooth_splats, direct_splats, specular_splats))
         light_paths = float(mask.mean())
-        per_sample_smooth = one_sample_variance(smooth.mean(axis=3), smooth_splats.mean(axis=3), light_paths)
-        per_sample_both = one_sample_variance((smooth + specular).mean(axis=3),
-                                              (smooth_splats + specular_splats).mean(axis=3), light_paths)
-        var_bdpt = masked_pool(per_sample_smooth, mask, self.pool_bdpt)
-        var_splats = np.minimum(masked_pool(light_paths * smooth_splats.mean(axis=3).var(axis=0, ddof=1), mask,
-                                            self.pool_bdpt), var_bdpt)
-        var_specular = np.maximum(masked_pool(per_sample_both, mask, self.pool_specular)
+        # the plan sees the smooth and direct classes as one (step 2); the weights take them apart
+        var_bdpt, var_splats = self._class_variance(smooth + direct, smooth_splats + direct_splats, mask, light_paths)
+        var_smooth, var_smooth_splats = self._class_variance(smooth, smooth_splats, mask, light_paths)
+        var_direct, var_direct_splats = self._class_variance(direct, direct_splats, mask, light_paths)
+        per_sample_smooth = one_sample_variance((smooth + direct).mean(axis=3), (smooth_splats + direct_splats).mean(axis=3),
+                                                light_paths)
+        per_sample_all = one_sample_variance((smooth + direct + specular).mean(axis=3),
+                                             (smooth_splats + direct_splats + specular_splats).mean(axis=3), light_paths)
+        var_specular = np.maximum(masked_pool(per_sample_all, mask, self.pool_specular)
                                   - masked_pool(per_sample_smooth, mask, self.pool_specular), 0.0)
-        mean = np.stack([masked_pool(c, mask, self.pool_bdpt) for c in (smooth + specular).mean(axis=0).transpose(2, 0, 1)],
+        every_class = (smooth + direct + specular).mean(axis=0)
+        mean = np.stack([masked_pool(c, mask, self.pool_bdpt) for c in every_class.transpose(2, 0, 1)],
                         axis=2) + np.mean(emission[:measuring], axis=0)
         chain = self.bundles
         started = time.perf_counter()
@@ -548,8 +563,10 @@ class CombinedRenderer:
         iteration_seconds = (time.perf_counter() - timed) / (iterations - 1)
         var_bundles = box_filter(chain.variance().mean(axis=2) * iterations, self.pool_bundles)
         var_bundles = np.maximum(var_bundles, self.bundle_floor * mean.mean(axis=2) ** 2)
-        var_fixed = self._fixed_variance(chain) + self._bundle_bias_squared(
-            chain.image - self._bundle_emission(), smooth, mask, var_bundles / iterations, chain.batches.n_batches)
+        var_first_shot = self._fixed_variance(chain)
+        # the ray bundles' longer paths (their image less its emission and first shot) against BDPT's smooth class
+        var_bias = self._bundle_bias_squared(chain.image - self._bundle_emission() - chain.direct_part, smooth, mask,
+                                             var_bundles / iterations, chain.batches.n_batches)
         # every chain burnt in, and BUNDLE_GAP more iterations of each between pilot and main run
         gap = max(BUNDLE_GAP * chain.chains, self.bundle_options["burn_in"] * chain.chains - chain.steps)
         for _ in range(gap):
@@ -557,14 +574,27 @@ class CombinedRenderer:
         if self.main_chains > 1:
             chain.branch(self.main_chains)
         cost_bdpt, cost_iteration = self.given_costs
-        self.pilot = Pilot(var_bdpt, var_specular, var_bundles, var_fixed, mean, smooth, specular, smooth_splats,
-                           specular_splats, light_paths, var_splats, mask,
+        self.pilot = Pilot(var_bdpt, var_specular, var_bundles, var_first_shot + var_bias, var_first_shot, var_bias,
+                           var_smooth, var_direct, mean, smooth, direct, specular, smooth_splats, direct_splats,
+                           specular_splats, light_paths, var_splats, var_smooth_splats, var_direct_splats, mask,
                            cost_bdpt or bdpt_cost, cost_iteration or iteration_seconds,
                            time.perf_counter() - start, setup_seconds, reused_image, len(reused))
         return self.pilot
 
+    def _class_variance(self, batches: np.ndarray, splats: np.ndarray, mask: np.ndarray,
+                        light_paths: float) -> tuple[np.ndarray, np.ndarray]:
+        """Per-sample variance of a BDPT class and its light-tracing part, pooled over ``pool_bdpt``, [H, W] each.
+
+        Both are an image's of one sample at every pixel (:func:`one_sample_variance`); the
+        splats' part is at most the whole.
+        """
+        per_sample = one_sample_variance(batches.mean(axis=3), splats.mean(axis=3), light_paths)
+        variance = masked_pool(per_sample, mask, self.pool_bdpt)
+        splat_part = masked_pool(light_paths * splats.mean(axis=3).var(axis=0, ddof=1), mask, self.pool_bdpt)
+        return variance, np.minimum(splat_part, variance)
+
     def _fixed_variance(self, chain: RayBundleIteration) -> np.ndarray:
-        """Variance of the weighted part of each ray-bundle pixel that no iteration changes, [H, W].
+        """Variance of the ray bundles' first shot at the eye, the part of each pixel no iteration changes, [H, W].
 
         Every iteration's image holds the same first-shot direct light of the pixel's fixed
         eye samples, drawn once (:meth:`renderer.raybundle.RayBundleIteration.fixed_variance`),
@@ -591,13 +621,16 @@ class CombinedRenderer:
 
     def _bundle_bias_squared(self, bundles: np.ndarray, bdpt_batches: np.ndarray, mask: np.ndarray,
                              bundles_variance: np.ndarray, bundle_batches: int) -> np.ndarray:
-        """Squared bias of the ray-bundle image against BDPT's smooth class, pooled over ``pool_bundles`` pixels, [H, W].
+        """Squared bias of the ray bundles' longer paths against BDPT's smooth class, pooled over ``pool_bundles`` pixels, [H, W].
 
-        Ray bundles converge to their patch-discretized answer: on glossy surfaces that can be
-        far from the true image, and no batch mean sees it. BDPT's pilot image of the smooth
-        class (what ray bundles estimate) is unbiased, so ``(pool(R) - pool(S))^2`` minus the
-        two pooled means' variances estimates the squared bias per channel (clamped at 0; mean
-        over the channels). It is an error no iteration removes, so it joins the iteration
+        ``bundles`` is the chain's image less its emission and first shot at the eye: the
+        paths of three or more segments, which BDPT's smooth class holds too. Ray bundles
+        converge to their patch-discretized answer: on glossy surfaces that can be far from
+        the true image, and no batch mean sees it. BDPT's pilot image of the smooth class is
+        unbiased, so ``(pool(G) - pool(S))^2`` minus the two pooled means' variances estimates
+        the squared bias per channel (clamped at 0; mean over the channels); the first shot's
+        own error, which the noise terms do not hold, stays out of the comparison. It is an
+        error no iteration removes, so it joins the iteration
         floor ``var_f``. A pixel keeps it only where the channel mean of the difference passes
         a two-sided t-test at 0.001 (:data:`BIAS_P`), with Welch-Satterthwaite degrees of
         freedom: the chain's variance comes from a few batch means, and the three channels
@@ -646,13 +679,10 @@ class CombinedRenderer:
         splats = np.minimum(pilot.var_splats, np.where(a > 0, 1.0 / np.where(a > 0, a, 1.0), 0.0))
         model = PixelVarianceModel(a.ravel(), b.ravel(), q, specular, fixed, splats.ravel())
         if not model.covered.any():  # nothing to weigh: BDPT alone, at weight 1
-            self.planned = Plan(np.ones(a.shape), 0.0, np.ones(a.shape), 0.0, a, b)
+            self.planned = Plan(np.ones(a.shape), 0.0, 0.0, a, b)
             return self.planned
         found = solve_pixels(model, pilot.cost_bdpt, pilot.cost_iteration, round_budget, tolerance=1e-4)
-        rate, iterations = found.sampler_counts.reshape(a.shape), found.iterations
-        weight = prefix_weight(bdpt_precision(rate, a, pilot.var_splats, float(rate.mean())), iterations, b,
-                               pilot.var_fixed)
-        self.planned = Plan(rate, iterations, weight, found.variance, a, b)
+        self.planned = Plan(found.sampler_counts.reshape(a.shape), found.iterations, found.variance, a, b)
         return self.planned
 
     # -- 3. main run ----------------------------------------------------------------------
@@ -700,6 +730,7 @@ class CombinedRenderer:
                 weighted = self._per_pixel(np.where(np.isfinite(radiance), radiance, 0.0) * weight[:, None])
                 self.bundle_weight += self._per_pixel(weight[:, None])[..., 0]
             else:
+                self.bundle_direct += chain.direct_image(chain.next_block)
                 frame = chain.step()
                 frame = np.where(np.isfinite(frame), frame, 0.0)
                 weighted = frame
@@ -733,15 +764,18 @@ class CombinedRenderer:
         ``bdpt`` and ``raybundle`` are the main run's own images; the weighted ones and
         ``combined`` hold the pilot's BDPT image too, at the share :meth:`pilot_share_of` gives.
         """
-        bdpt = self.bdpt.image(SMOOTH) + self.bdpt.image(SPECULAR) + self.bdpt.image(EMISSION)
+        bdpt = sum(self.bdpt.image(kind) for kind in (SMOOTH, DIRECT, SPECULAR, EMISSION))
         iterations = max(self.bundle_iterations, 1)
         bundles = self.bundle_total / iterations
         emission = np.zeros_like(bundles)
+        weight_direct = None
         if self.weights == "prefix":
-            w = self.weight_bdpt()
+            w, weight_direct = self.weights_bdpt()
             emission = self._bundle_emission()
-            bdpt_weighted = self.bdpt.image(SPECULAR) + w[..., None] * self.bdpt.image(SMOOTH)
-            bundles_weighted = (1.0 - w[..., None]) * (bundles - emission)
+            longer = bundles - emission - self.bundle_direct / iterations  # light reflected more than once
+            bdpt_weighted = (self.bdpt.image(SPECULAR) + w[..., None] * self.bdpt.image(SMOOTH)
+                             + weight_direct[..., None] * self.bdpt.image(DIRECT))
+            bundles_weighted = (1.0 - w[..., None]) * longer + (1.0 - weight_direct[..., None]) * self.bundles.direct_image()
             weight_bdpt, weight_bundles = w, 1.0 - w
         else:
             bdpt_weighted = self.bdpt.image(SEED)
@@ -753,8 +787,11 @@ class CombinedRenderer:
         bundles_weighted = (1.0 - beta[..., None]) * bundles_weighted + emission
         weight_bdpt, weight_bundles = beta + (1.0 - beta) * weight_bdpt, (1.0 - beta) * weight_bundles
         combined = bdpt_weighted + bundles_weighted
-        return dict(bdpt=bdpt, bdpt_weighted=bdpt_weighted, raybundle=bundles, raybundle_weighted=bundles_weighted,
-                    combined=combined, weight_bdpt=weight_bdpt, weight_raybundle=weight_bundles)
+        images = dict(bdpt=bdpt, bdpt_weighted=bdpt_weighted, raybundle=bundles, raybundle_weighted=bundles_weighted,
+                      combined=combined, weight_bdpt=weight_bdpt, weight_raybundle=weight_bundles)
+        if weight_direct is not None:
+            images["weight_bdpt_direct"] = beta + (1.0 - beta) * weight_direct
+        return images
 
     def pilot_share_of(self) -> np.ndarray:
         """The weight ``beta_p`` of the pilot's reused BDPT image ``P`` in the final image, [H, W] (eq. (C.6)).
@@ -771,33 +808,40 @@ class CombinedRenderer:
         if pilot is None or pilot.reused_samples == 0 or self.rounds == 0:
             return np.zeros((self.height, self.width))
         main = self._main_variance().mean(axis=2)
-        reused = self._pooled_bdpt(1.0, "pilot").mean(axis=2) / pilot.reused_samples
+        reused = self._pooled_bdpt(1.0, 1.0, "pilot").mean(axis=2) / pilot.reused_samples
         total = main + reused
         share = np.where(total > 0, main / np.where(total > 0, total, 1.0), 0.0)
         return np.where(pilot.mask & np.isfinite(share), share, 0.0)
 
-    def weight_bdpt(self) -> np.ndarray:
-        """BDPT's prefix weight per pixel at the counts done so far, [H, W].
+    def weights_bdpt(self) -> tuple[np.ndarray, np.ndarray]:
+        """BDPT's prefix weights per pixel at the counts done so far: of its smooth class and of its direct class, [H, W].
 
-        The counts follow from the plan and the number of rounds, never from the values of
-        the main run's samples, so weights of the counts done keep the sum unbiased; they
-        match the plan's weights once the rounding of the first rounds has worn off.
+        The smooth class (three or more segments) is weighed against the ray bundles' longer
+        paths, of precision ``M b / (1 + var_bias b M)``; the direct class (two segments)
+        against their first shot at the eye, of precision ``1 / var_first_shot`` however many
+        iterations run. The counts follow from the plan and the number of rounds, never from
+        the values of the main run's samples, so weights of the counts done keep the sum
+        unbiased.
         """
+        pilot = self.pilot
         counts = self.bdpt.counts.reshape(self.height, self.width).astype(np.float64)
         bdpt_rate = np.where(self.planned.bdpt_rate > 0, counts, 0.0)
-        own = bdpt_precision(bdpt_rate, self.planned.precision_bdpt, self.pilot.var_splats, float(counts.mean()))
-        return prefix_weight(own, float(self.bundle_iterations), self.planned.precision_bundles, self.pilot.var_fixed)
+        mean_count = float(counts.mean())
+        smooth = bdpt_precision(bdpt_rate, precisions(pilot.var_smooth), pilot.var_smooth_splats, mean_count)
+        direct = bdpt_precision(bdpt_rate, precisions(pilot.var_direct), pilot.var_direct_splats, mean_count)
+        return (prefix_weight(smooth, float(self.bundle_iterations), self.planned.precision_bundles, pilot.var_bias),
+                prefix_weight(direct, 1.0, precisions(pilot.var_first_shot)))
 
-    def _pooled_bdpt(self, w, part: str) -> np.ndarray:
-        """Per-sample variance of the pilot's ``D + w S`` [H, W, 3], pooled over the pilot's pixels.
+    def _pooled_bdpt(self, w, w_direct, part: str) -> np.ndarray:
+        """Per-sample variance of the pilot's ``D + w S + w_direct X`` [H, W, 3], pooled over the pilot's pixels.
 
         ``part``: "pilot", as the pilot's own images have it (the reused ones); "full", as
         images of a sample at every pixel would have it (:func:`one_sample_variance`), and
         "splats", the light-tracing part of that.
         """
         pilot = self.pilot
-        images = pilot.specular_batches + w * pilot.smooth_batches
-        splats = pilot.specular_splats + w * pilot.smooth_splats
+        images = pilot.specular_batches + w * pilot.smooth_batches + w_direct * pilot.direct_batches
+        splats = pilot.specular_splats + w * pilot.smooth_splats + w_direct * pilot.direct_splats
         if part == "full":
             per_sample = one_sample_variance(images, splats, pilot.light_paths)
         elif part == "splats":
@@ -807,33 +851,36 @@ class CombinedRenderer:
         return np.stack([masked_pool(c, self.pilot.mask, self.pool_bdpt) for c in per_sample.transpose(2, 0, 1)], axis=2)
 
     def _main_variance(self) -> np.ndarray:
-        """``var(D + w S) / n_p + (1 - w)^2 (var_f + var_r / M)``, the main run's predicted variance, [H, W, 3]."""
-        pilot, w = self.pilot, self.weight_bdpt()[..., None]
-        if self.weights != "prefix":
-            w = np.ones_like(w)
+        """The main run's predicted variance [H, W, 3]: ``var(D + w S + w_2 X) / n_p``
+        ``+ (1 - w)^2 (var_bias + var_r / M) + (1 - w_2)^2 var_first_shot``."""
+        pilot = self.pilot
+        if self.weights == "prefix":
+            w, w_direct = (weight[..., None] for weight in self.weights_bdpt())
+        else:  # every path weighted by the seed's heuristic: BDPT's per-sample variance as it is
+            w = w_direct = np.ones((self.height, self.width, 1))
         n = self.bdpt.counts.reshape(self.height, self.width, 1)
-        full, splats = self._pooled_bdpt(w, "full"), self._pooled_bdpt(w, "splats")
+        full, splats = self._pooled_bdpt(w, w_direct, "full"), self._pooled_bdpt(w, w_direct, "splats")
         splats = np.minimum(splats, full)
         mean_count = float(n.mean())
         variance = (full - splats) / np.maximum(n, 1) + (splats / mean_count if mean_count > 0 else 0.0)
         if self.bundle_iterations:
-            bundles = pilot.var_fixed + pilot.var_bundles / self.bundle_iterations
+            bundles = pilot.var_bias + pilot.var_bundles / self.bundle_iterations
             variance = variance + (1.0 - w) ** 2 * bundles[..., None]
-        return variance
+        return variance + (1.0 - w_direct) ** 2 * pilot.var_first_shot[..., None]
 
     def predicted_variance(self) -> np.ndarray:
         """Variance of each pixel of the combined image from the pilot, [H, W, 3].
 
-        ``(1 - beta)^2 V_main + beta^2 V_P``: the main run's ``var(D + w S) / n_p + (1 - w)^2 var_r / M``
-        (per-sample variances from the measuring pilot batches; the classes share their
-        samples; for the seed weights ``w = 1``) and the reused pilot image's, with ``beta`` of
+        ``(1 - beta)^2 V_main + beta^2 V_P``: the main run's (:meth:`_main_variance`; per-sample
+        variances from the measuring pilot batches; the classes share their samples; for the
+        seed weights ``w = 1``) and the reused pilot image's, with ``beta`` of
         :meth:`pilot_share_of`.
         """
         variance = self._main_variance()
         beta = self.pilot_share_of()[..., None]
         if np.any(beta > 0):
             pilot = self.pilot
-            reused = self._pooled_bdpt(1.0, "pilot") / pilot.reused_samples
+            reused = self._pooled_bdpt(1.0, 1.0, "pilot") / pilot.reused_samples
             variance = (1.0 - beta) ** 2 * variance + beta**2 * reused
         if self.weights == "prefix":  # the emission seen directly, the ray bundles' alone
             variance = variance + self.bundles.emission_variance.reshape(self.height, self.width, 3)

@@ -162,14 +162,18 @@ def eye_samples(kernel_scene: KernelScene, bundle: BundleData, eye_spp: int, see
     return arrays
 
 
-def patch_light_samples(kernel_scene: KernelScene, bundle: BundleData, n_samples: int, seed: int) -> PatchLightSamples:
-    """The first shot's fixed samples of every patch, ``n_samples`` pairs (none for 0)."""
+def patch_light_samples(kernel_scene: KernelScene, bundle: BundleData, n_samples: int, seed: int,
+                        lambertian_only: bool = False) -> PatchLightSamples:
+    """The first shot's fixed samples of every patch, ``n_samples`` pairs (none for 0).
+
+    ``lambertian_only``: every patch reflects them by its Lambertian lobes alone (``glossy_first=False``).
+    """
     samples = new_patch_samples(len(bundle.patch_area), n_samples)
     if n_samples > 0:
         ks = kernel_scene
         patch_first_shot(ks.mesh, ks.materials, ks.emitters, ks.bvh, ks.lights, ks.camera, ks.max_depth, ks.rr_depth,
                          bundle, np.uint64(seed), *samples[:3])
-        cache_lambertian(ks.mesh, ks.materials, bundle, samples)
+        cache_lambertian(ks.mesh, ks.materials, bundle, samples, bool(lambertian_only))
     return samples
 
 
@@ -275,10 +279,11 @@ class RayBundleIteration:
         and iterate only the light reflected after it; ``False`` gives the plain iteration,
         whose source is the emission.
     glossy_first
-        Iterate the light whose first reflection is at a patch of non-Lambertian material
-        (with the first shot: its source at such patches). ``False`` leaves every path of three
-        or more segments that starts so out of the image, for the combined renderer, whose BDPT
-        takes those paths (docs/combined.md, *Light reflected first by a glossy surface*).
+        Iterate the light whose first reflection is by a glossy lobe (with the first shot: the
+        source's part reflected by the patches' non-Lambertian lobes). ``False`` keeps only the
+        Lambertian lobes' part of every patch's source, which leaves the paths of three or more
+        segments first reflected by a glossy lobe out of the image, for the combined renderer,
+        whose BDPT takes them (docs/combined.md, *Light reflected first by a glossy surface*).
     first_shot_eye, first_shot_patch
         Sample pairs of the first shot (a light sample and a cosine-weighted direction) per
         pixel (shared out over its eye samples, at least one each) and per patch.
@@ -349,13 +354,12 @@ class RayBundleIteration:
         self.bundle = bundle_data(kernel_scene, self.patches)
         self.lines = default_lines(self.patches, self.bundle.radius) if lines is None else _positive_int("lines", lines)
         self.eye = eye_samples(kernel_scene, self.bundle, self.eye_spp, self.seed, first_shot_eye)
-        self.source = patch_light_samples(kernel_scene, self.bundle, first_shot_patch, self.seed)
         if glossy_first not in (True, False):
             raise ValueError(f"glossy_first: expected True or False, got {glossy_first!r}")
-        if not glossy_first:
-            if not self.first_shot:
-                raise ValueError("glossy_first=False: needs the first shot (the source it leaves out)")
-            self.source.pdf_w[self.source.lambertian == 0] = 0.0  # no sample: no source at those patches
+        if not glossy_first and not self.first_shot:
+            raise ValueError("glossy_first=False: needs the first shot (the source it leaves out)")
+        self.source = patch_light_samples(kernel_scene, self.bundle, first_shot_patch, self.seed,
+                                          lambertian_only=not glossy_first)
         if 0 <= max_depth < 2:  # no room for the direct light at the eye (two segments)
             self.eye.direct[:] = 0.0
         self.n_channels = ALL_CHANNELS if incoming_terms else RADIANCE_CHANNELS * max(1, self.layers or 1)
@@ -375,6 +379,8 @@ class RayBundleIteration:
             emission_image(kernel_scene, self.emission_spp, np.uint64(self.seed), self.emission, self.emission_variance)
         self._frame = np.zeros((self.width * self.height, 3))
         self.total = np.zeros((self.height, self.width, 3))
+        self.direct_total = np.zeros_like(self.total)  # the first shot's part of ``total`` (:attr:`direct_part`)
+        self._direct_blocks = None  # per gather block, the eye first shot's image (:meth:`direct_image`)
         self.batches = BatchMeans(self.total.shape)
         self.iterations = 0  # iterations in the running average
         self.steps = 0  # iterations run, burn-in included
@@ -409,6 +415,32 @@ class RayBundleIteration:
     def image(self) -> np.ndarray:
         """The running average of the eye images [H, W, 3] (zeros before any iteration)."""
         return self.total / max(self.iterations, 1)
+
+    @property
+    def next_block(self) -> int:
+        """The block of eye samples the next gathered step reads (they take turns: ``eye_per_iteration``)."""
+        return self.steps % (self.eye_spp // self.eye_per_iteration)
+
+    def direct_image(self, block: int | None = None) -> np.ndarray:
+        """The first-shot direct light at the eye per pixel [H, W, 3]: of every eye sample, or of gather ``block``'s.
+
+        It is the part of each eye image that paths of two segments make (eq. 5.4), fixed for
+        the run: a step's image holds that of the block it gathers (:attr:`next_block`), so
+        ``image - direct_part`` is the light reflected more than once.
+        """
+        shape = (self.height, self.width, self.eye_spp, 3)
+        if block is None:
+            return self.eye.direct.reshape(shape).mean(axis=2)
+        if self._direct_blocks is None:
+            blocks = self.eye_spp // self.eye_per_iteration
+            direct = self.eye.direct.reshape(self.height, self.width, blocks, self.eye_per_iteration, 3)
+            self._direct_blocks = direct.mean(axis=3).transpose(2, 0, 1, 3).copy()
+        return self._direct_blocks[block]
+
+    @property
+    def direct_part(self) -> np.ndarray:
+        """The first-shot direct light inside :attr:`image` [H, W, 3] (the blocks its iterations gathered)."""
+        return self.direct_total / max(self.iterations, 1)
 
     def variance(self) -> np.ndarray:
         """Variance of each pixel of :attr:`image` from batch means (see :class:`BatchMeans`)."""
@@ -554,6 +586,7 @@ class RayBundleIteration:
         bad = 0
         total, current = self.total.reshape(-1, 3), self.batches.current.reshape(-1, 3)
         for _ in range(int(n)):
+            self.direct_total += self.direct_image(self.next_block)
             self._gathered_step()
             # the frame with the emission, non-finite pixels zeroed, added to the average and the batch
             bad += int(accumulate_frame(self._frame, self.emission, total, current))

@@ -228,6 +228,27 @@ def bsdf_eval(mats, m, wi, wo):
 
 
 @jit_noalloc
+def lambertian_eval(mats, m, wi, wo):
+    """The Lambertian lobes' part of :func:`bsdf_eval`: a diffuse material's whole f, a blend's diffuse children's terms.
+
+    ``bsdf_eval - lambertian_eval`` is the glossy lobes' part; the combined renderer splits the
+    light first reflected by a surface by these two parts (docs/combined.md).
+    """
+    kind = mats.kind[m]
+    if kind == DIFFUSE:
+        return _leaf_eval(mats, m, wi, wo)
+    if kind != BLEND:
+        return _BLACK
+    wi, wo = _front(mats, m, wi, wo)
+    w = mats.weight[m]
+    f = _BLACK
+    for child, share in ((mats.children[m, 0], 1.0 - w), (mats.children[m, 1], w)):
+        if mats.kind[child] == DIFFUSE:
+            f = vec.add(f, vec.scale(_leaf_eval(mats, child, wi, wo), share))
+    return f
+
+
+@jit_noalloc
 def bsdf_eval_pdf(mats, m, wi, wo):
     """``(bsdf_eval, bsdf_pdf)`` of material ``m`` in one pass (what next-event estimation needs)."""
     if mats.kind[m] != BLEND:

@@ -8,14 +8,18 @@ MIS weights); this kernel differs in what it records of each weighted strategy e
   which the combined renderer takes from the ray bundles' stratified emission image alone;
   *specular* when an interior vertex of ``z`` went on through an ideal-mirror
   lobe (a camera walk vertex ``1 .. t-2`` or a light walk vertex ``1 .. s-2`` with
-  ``delta = 1``), else *smooth*. Ray bundles draw global directions, so their density of a
-  specular path is zero (docs/raybundle.md): the combined renderer gives those to BDPT alone
-  and weights only the smooth class (docs/combined.md, eq. (C.1)). With
-  ``glossy_first_specular``, a path of three or more segments whose vertex next to the light
-  has a non-Lambertian material is *specular* too: the ray bundles built with
-  ``glossy_first=False`` leave out exactly those paths (their first-shot source is zero at
-  such patches), so they are BDPT's alone as well (docs/combined.md, *Light reflected first
-  by a glossy surface*).
+  ``delta = 1``); else *direct* for a path of two segments (the light one surface reflects
+  to the camera, a term of its own that the combined renderer weighs against the ray
+  bundles' first shot at the eye) and *smooth* for a longer one. Ray bundles draw global
+  directions, so their density of a specular path is zero (docs/raybundle.md): the combined
+  renderer gives those to BDPT alone and weights only the smooth class (docs/combined.md,
+  eq. (C.1)). With ``glossy_first_specular``, a smooth path of three or more segments is
+  split at its vertex next to the light by the BSDF's lobes there: the share ``f_L / f`` of
+  its Lambertian lobes (:func:`renderer.kernels.bsdf.lambertian_eval`, per channel) stays
+  smooth and the rest, the light first reflected by a glossy lobe, is *specular*. The ray
+  bundles built with ``glossy_first=False`` leave out exactly that rest (their first-shot
+  source holds the Lambertian lobes only), so it is BDPT's alone as well (docs/combined.md,
+  *Light reflected first by a glossy surface*).
 * **the seed weight** (THEORY.md section 5, docs/combined.md eq. (C.5)), through the core's
   :func:`misseries.kernels.weights.seed_path_weights`. A camera sample is one path of the
   seed: its sums ``S_1 = sum c^2 p~`` and ``S_2 = sum c^2 p~^2 (2 pi)^j`` over its connected
@@ -29,8 +33,8 @@ so counts may differ per pixel; the pass's blocks of pixels are given (``bounds`
 caller can make them hold equal numbers of samples. Camera-side estimates land in
 ``camera[kind]`` of their pixel, splats in ``block_splats[b, kind]`` of their block (fixed
 order for given blocks, thread-count independent),
-with ``kind`` in :data:`SMOOTH`, :data:`SPECULAR`, :data:`EMISSION`, :data:`SEED` (the seed-weighted
-estimate of all three classes). ``seed_weight[p] += (w_1 mean(c), mean(c))`` of the camera-side estimates gives the
+with ``kind`` in :data:`SMOOTH`, :data:`SPECULAR`, :data:`EMISSION`, :data:`DIRECT`, :data:`SEED` (the
+seed-weighted estimate of all four classes). ``seed_weight[p] += (w_1 mean(c), mean(c))`` of the camera-side estimates gives the
 contribution-weighted mean seed weight per pixel. Non-finite estimates are dropped and counted.
 """
 
@@ -48,13 +52,13 @@ from . import vec
 from .bdpt import (LIGHT_STREAM, connect, hit_emitter, local_direction, new_workspace, next_event,
                    rgb_mean, to_camera, walk_density)
 from .bdpt_walk import DELTA, MAX_VERTICES, camera_subpath, incoming, light_subpath, material, position
-from .bsdf import bsdf_eval
+from .bsdf import bsdf_eval, lambertian_eval
 from .data import KernelScene
 from .jit import jit, jit_noalloc, parallel_jit
 from .rng import mix64, sample_key
 
-SMOOTH, SPECULAR, SEED, EMISSION = 0, 1, 2, 3
-KINDS = 4
+SMOOTH, SPECULAR, SEED, EMISSION, DIRECT = 0, 1, 2, 3, 4
+KINDS = 5
 _TWO_PI = 2.0 * math.pi
 
 
@@ -79,19 +83,40 @@ def _mirror_flags(verts, n, flags):
 
 
 @jit_noalloc
-def _glossy_first(mats, cam, t, light, s):
-    """Whether the vertex next to the light of the path of strategy ``(s, t)`` is non-Lambertian.
+def _lambertian_share(mats, cam, t, light, s, nee, eye):
+    """Per channel, the share ``f_L / f`` of the Lambertian lobes in the BSDF at the path's vertex next to the light.
 
-    It is light vertex 1 when the light walk has one (``s >= 2``), else the camera vertex the
-    light sample connects to (``s = 1``) or the one before the emitter the camera walk hit.
+    For the path of strategy ``(s, t)`` (three or more segments) that vertex is light vertex 1
+    when the light walk has one (``s >= 2``), else the camera vertex the light sample
+    connects to (``s = 1``) or the one before the emitter the camera walk hit (``s = 0``); its
+    two directions are towards the light point and towards the next vertex on the way to the
+    camera. 1 at a diffuse vertex and where ``f`` is zero.
     """
     if s >= 2:
-        m = material(light, 1)
+        verts, k = light, 1
+        to_light = incoming(light, 1)
+        if s >= 3:
+            onwards = position(light, 2)
+        elif t >= 2:
+            onwards = position(cam, t - 1)
+        else:
+            onwards = eye
     elif s == 1:
-        m = material(cam, t - 1)
+        verts, k = cam, t - 1
+        to_light = vec.normalize(vec.sub(position(nee, 0), position(cam, t - 1)))
+        onwards = position(cam, t - 2)
     else:
-        m = material(cam, t - 2)
-    return mats.kind[m] != DIFFUSE
+        verts, k = cam, t - 2
+        to_light = vec.normalize(vec.sub(position(cam, t - 1), position(cam, t - 2)))
+        onwards = position(cam, t - 3)
+    m = material(verts, k)
+    if mats.kind[m] == DIFFUSE:
+        return 1.0, 1.0, 1.0
+    wi = local_direction(verts, k, vec.normalize(vec.sub(onwards, position(verts, k))))
+    wo = local_direction(verts, k, to_light)
+    f, f_l = bsdf_eval(mats, m, wi, wo), lambertian_eval(mats, m, wi, wo)
+    return (f_l[0] / f[0] if f[0] > 0.0 else 1.0, f_l[1] / f[1] if f[1] > 0.0 else 1.0,
+            f_l[2] / f[2] if f[2] > 0.0 else 1.0)
 
 
 @jit_noalloc
@@ -161,20 +186,28 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
             if not vec.is_finite(estimate):
                 dropped += 1
                 continue
-            specular = ((t >= 3 and mirror_cam[t - 2]) or (s >= 3 and mirror_light[s - 2])
-                        or (glossy_first_specular and depth >= 3 and _glossy_first(mats, cam, t, light, s)))
-            kind = EMISSION if depth == 1 else (SPECULAR if specular else SMOOTH)
+            specular = (t >= 3 and mirror_cam[t - 2]) or (s >= 3 and mirror_light[s - 2])
+            kind = EMISSION if depth == 1 else (SPECULAR if specular else (DIRECT if depth == 2 else SMOOTH))
+            glossy = (0.0, 0.0, 0.0)  # the part first reflected by a glossy lobe, specular with the split
+            if glossy_first_specular and kind == SMOOTH:
+                share = _lambertian_share(mats, cam, t, light, s, nee, eye)
+                lambertian = vec.mul(estimate, share)
+                glossy = vec.sub(estimate, lambertian)
+                estimate = lambertian
+            whole = vec.add(estimate, glossy)
             density = walk_density(cam, t - 2) * end_density * walk_density(light, s - 2)
-            m = rgb_mean(estimate)
+            m = rgb_mean(whole)
             s_bdpt = m * m * density
             s_bundles = s_bdpt * density * _TWO_PI ** (depth - 1)
             if t == 1:
                 _add(splat, kind, r, c, estimate, 1.0)
+                _add(splat, SPECULAR, r, c, glossy, 1.0)
                 w = _seed_weight(s_bdpt, s_bundles, n_bdpt_image[r, c], n_bundles, scratch)
-                _add(splat, SEED, r, c, estimate, w)
+                _add(splat, SEED, r, c, whole, w)
             else:
                 _add(camera, kind, row, col, estimate, 1.0)
-                sample = vec.add(sample, estimate)
+                _add(camera, SPECULAR, row, col, glossy, 1.0)
+                sample = vec.add(sample, whole)
                 sum_bdpt += s_bdpt
                 sum_bundles += s_bundles
     w = _seed_weight(sum_bdpt, sum_bundles, n_bdpt_image[row, col], n_bundles, scratch)

@@ -33,7 +33,7 @@ from numba import prange
 from renderer.scene.model import DIFFUSE
 
 from . import vec
-from .bsdf import bsdf_eval, cosine_hemisphere
+from .bsdf import bsdf_eval, cosine_hemisphere, lambertian_eval
 from .bvh import any_hit, closest_hit, new_stack
 from .data import KernelScene
 from .frame import frame_from_normal, to_local, to_world
@@ -276,12 +276,16 @@ def first_shot_reflected(materials, m, n_g, n_s, side, to_viewer, samples, p):
         return ((c[p, side, row, 0], c[p, side, row, 1], c[p, side, row, 2]),
                 (c[p, side, row, 3], c[p, side, row, 4], c[p, side, row, 5]),
                 (c[p, side, row, 6], c[p, side, row, 7], c[p, side, row, 8]))
-    return _reflected_by_samples(materials, m, n_g, frame, side, wi, samples, p)
+    return _reflected_by_samples(materials, m, n_g, frame, side, wi, samples, p, False)
 
 
 @jit_noalloc
-def _reflected_by_samples(materials, m, n_g, frame, side, wi, samples, p):
-    """:func:`first_shot_reflected` summed over the samples, the viewer ``wi`` in the local ``frame``."""
+def _reflected_by_samples(materials, m, n_g, frame, side, wi, samples, p, lambertian_only):
+    """:func:`first_shot_reflected` summed over the samples, the viewer ``wi`` in the local ``frame``.
+
+    ``lambertian_only``: reflected by the material's Lambertian lobes alone
+    (:func:`renderer.kernels.bsdf.lambertian_eval`).
+    """
     direction, le_over_pdf, pdf_w = samples.direction, samples.le_over_pdf, samples.pdf_w
     rad = (0.0, 0.0, 0.0)
     rw = (0.0, 0.0, 0.0)
@@ -295,7 +299,7 @@ def _reflected_by_samples(materials, m, n_g, frame, side, wi, samples, p):
         if not _on_side(n_g, side, w):
             continue
         wo = to_local(frame, w)
-        f = bsdf_eval(materials, m, wi, wo)
+        f = lambertian_eval(materials, m, wi, wo) if lambertian_only else bsdf_eval(materials, m, wi, wo)
         if vec.is_black(f):
             continue
         cos_s = abs(wo[2])
@@ -315,8 +319,8 @@ class PatchLightSamples(NamedTuple):
     direction: np.ndarray  # [P, K, 3] unit direction from the sample's patch point to the light point
     le_over_pdf: np.ndarray  # [P, K, 3] Le / pdf_w, zero when shadowed
     pdf_w: np.ndarray  # [P, K] solid-angle density, zero when the sample carries nothing
-    lambertian: np.ndarray  # [P] 1 where the patch is diffuse, so eq. 5.5 is cached in ``cached``
-    cached: np.ndarray  # [P, side, sign of the viewer's local z (0: +, 1: -), 9] eq. 5.5-5.6 of a diffuse patch
+    lambertian: np.ndarray  # [P] 1 where the patch reflects its first shot by Lambertian lobes only: cached
+    cached: np.ndarray  # [P, side, sign of the viewer's local z (0: +, 1: -), 9] eq. 5.5-5.6 of such a patch
 
 
 def new_patch_samples(n_patches: int, n_pairs: int) -> PatchLightSamples:
@@ -327,19 +331,24 @@ def new_patch_samples(n_patches: int, n_pairs: int) -> PatchLightSamples:
 
 
 @jit
-def cache_lambertian(mesh, materials, bundle, samples):
-    """Fill ``samples.cached`` for the diffuse patches: eq. 5.5-5.6 for a viewer on either side of the shading normal."""
+def cache_lambertian(mesh, materials, bundle, samples, every_patch):
+    """Fill ``samples.cached`` for the diffuse patches: eq. 5.5-5.6 for a viewer on either side of the shading normal.
+
+    ``every_patch``: for every patch, by its Lambertian lobes alone (the source without the
+    light first reflected by a glossy lobe, which the combined renderer leaves to BDPT); a
+    diffuse patch's values are the same either way.
+    """
     _cache_parallel(mesh, materials, bundle, samples.direction, samples.le_over_pdf, samples.pdf_w,
-                    samples.lambertian, samples.cached)
+                    samples.lambertian, samples.cached, every_patch)
 
 
 @parallel_jit
-def _cache_parallel(mesh, materials, bundle, direction, le_over_pdf, pdf_w, lambertian, cached):
+def _cache_parallel(mesh, materials, bundle, direction, le_over_pdf, pdf_w, lambertian, cached, every_patch):
     # the arrays come flat and the tuple is rebuilt inside the loop: numba's parallel loops
     # dropped the writes into the arrays of a tuple argument
     for p in prange(pdf_w.shape[0]):
         m = mesh.material[bundle.patch_triangle[p]]
-        if materials.kind[m] != DIFFUSE:
+        if materials.kind[m] != DIFFUSE and not every_patch:
             continue
         samples = PatchLightSamples(direction, le_over_pdf, pdf_w, lambertian, cached)
         n_g = (bundle.tri_normal[bundle.patch_triangle[p], 0], bundle.tri_normal[bundle.patch_triangle[p], 1],
@@ -350,7 +359,7 @@ def _cache_parallel(mesh, materials, bundle, direction, le_over_pdf, pdf_w, lamb
             for row in range(2):
                 wi = (0.0, 0.0, 1.0 if row == 0 else -1.0)
                 # np.int64: the prange index is uint64 in the parallel code, and the callee would compile twice
-                terms = _reflected_by_samples(materials, m, n_g, frame, side, wi, samples, np.int64(p))
+                terms = _reflected_by_samples(materials, m, n_g, frame, side, wi, samples, np.int64(p), every_patch)
                 for t in range(3):
                     for c in range(3):
                         cached[p, side, row, 3 * t + c] = terms[t][c]

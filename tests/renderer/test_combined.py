@@ -23,8 +23,9 @@ from renderer.combined import (BDPTImages, CombinedRenderer, bdpt_precision, box
                                one_sample_variance, precisions, prefix_weight, render_combined, sample_blocks)
 from renderer.compare import RELMSE_EPSILON
 from renderer.film import Film
-from renderer.kernels.combined import EMISSION, SEED, SMOOTH, SPECULAR
+from renderer.kernels.combined import DIRECT, EMISSION, SEED, SMOOTH, SPECULAR
 from renderer.kernels.data import prepare_scene
+from renderer.raybundle import RayBundleIteration
 from renderer.render import render
 from tests.conftest import long_scale
 from tests.renderer.handmade import blend, conductor, diffuse, furnace, materials, rough
@@ -60,15 +61,27 @@ def diffuse_furnace():
 
 
 def test_the_classes_add_up_to_bdpt_sample_for_sample(mixed):
-    """Same keys, same strategies: the three classes add up to BDPT's image, and the mirror class is not empty."""
+    """Same keys, same strategies: the four classes add up to BDPT's image, and the mirror class is not empty."""
     images = BDPTImages(mixed)
     pixels = 36
     images.add(3, np.full(pixels, 2, dtype=np.int64))
     film = Film(6, 6)
     BDPT(mixed).render_pass(film, 3, 0, 2)
-    np.testing.assert_allclose(images.image(SMOOTH) + images.image(SPECULAR) + images.image(EMISSION), film.mean(),
+    np.testing.assert_allclose(sum(images.image(kind) for kind in (SMOOTH, DIRECT, SPECULAR, EMISSION)), film.mean(),
                                rtol=1e-10, atol=1e-12)
     assert images.image(SPECULAR).mean() > 0.05 * film.mean().mean()
+    assert images.image(DIRECT).mean() > 0.05 * film.mean().mean()
+
+
+def test_the_direct_class_holds_the_paths_of_two_segments(diffuse_furnace):
+    """With paths of at most two segments there is nothing smooth; direct and emission are BDPT's image."""
+    short = diffuse_furnace._replace(max_depth=2)
+    images = BDPTImages(short)
+    images.add(4, np.full(36, 3, dtype=np.int64))
+    film = Film(6, 6)
+    BDPT(short).render_pass(film, 4, 0, 3)
+    assert np.all(images.image(SMOOTH) == 0.0) and np.all(images.image(DIRECT) > 0.0)
+    np.testing.assert_allclose(images.image(DIRECT) + images.image(EMISSION), film.mean(), rtol=1e-10, atol=1e-12)
 
 
 def glossy_furnace():
@@ -80,7 +93,7 @@ def glossy_furnace():
 
 
 def test_glossy_first_paths_move_from_the_smooth_class_to_the_specular_one():
-    """Sample for sample: the smooth class without the split is the smooth and specular ones with it."""
+    """Sample for sample: the smooth class without the split is the smooth and specular ones with it (by lobe)."""
     kernel_scene = prepare_scene(glossy_furnace())[0]
     plain, split = BDPTImages(kernel_scene), BDPTImages(kernel_scene, glossy_first_specular=True)
     for images in (plain, split):
@@ -88,10 +101,40 @@ def test_glossy_first_paths_move_from_the_smooth_class_to_the_specular_one():
     assert np.all(plain.image(SPECULAR) == 0.0)  # no mirror lobe
     np.testing.assert_allclose(split.image(SMOOTH) + split.image(SPECULAR), plain.image(SMOOTH), rtol=1e-10,
                                atol=1e-12)
-    np.testing.assert_array_equal(split.image(EMISSION), plain.image(EMISSION))
-    # every wall is glossy: only the paths of two segments stay smooth (the walls' light reflected
-    # once, a Le with the albedo a just below 0.5); the longer ones, a^2 / (1 - a) Le, move
-    assert split.image(SPECULAR).mean() > 0.3 and split.image(SMOOTH).mean() > 0.3
+    for kind in (EMISSION, DIRECT):  # a path of two segments is never first reflected *before* the glossy vertex
+        np.testing.assert_array_equal(split.image(kind), plain.image(kind))
+    # every wall is the blend: the longer paths (a^2 / (1 - a) Le with the albedo a just below
+    # 0.5, about 0.48) are split by the lobes of their first reflection, half Lambertian (0.25
+    # Le, then reflected on) and half GGX (a little less: the lobe loses some energy), so each
+    # class holds about 0.24; under a rule by material (the whole blend glossy) the smooth
+    # class would be empty. The walls' light reflected once (a Le) stays direct.
+    assert split.image(SPECULAR).mean() > 0.15 and split.image(SMOOTH).mean() > 0.15
+    assert split.image(DIRECT).mean() > 0.3
+
+
+def test_both_techniques_leave_the_same_paths_to_bdpt_alone():
+    """In the glossy furnace, the ray bundles' longer paths (``glossy_first=False``) and BDPT's smooth class agree.
+
+    Both hold the paths of three or more segments whose first reflection is by a Lambertian
+    lobe (about 0.23 of the 0.44 of every longer path). The ray-bundle estimate is the mean of
+    8 chains of 200 iterations; over 12 seeds one chain spread by 0.016, so the mean's
+    standard deviation is about 0.006 and BDPT's (36 pixels x 64 samples) 0.0013: the bound
+    0.05 is 8 of their combined deviations (normal tail below 1e-15). Splitting nothing (all
+    to the smooth class) or everything (all specular, as a rule by material would) moves
+    BDPT's figure by about 0.2.
+    """
+    kernel_scene = prepare_scene(glossy_furnace())[0]
+    images = BDPTImages(kernel_scene, glossy_first_specular=True)
+    images.add(5, np.full(36, 64, dtype=np.int64))
+    longer = []
+    for seed in range(8):
+        chain = RayBundleIteration(kernel_scene, patches=600, lines=32, eye_spp=4, burn_in=8, seed=seed,
+                                   glossy_first=False)
+        chain.iterate(200)
+        longer.append((chain.image - chain.emission.reshape(6, 6, 3) - chain.direct_part).mean())
+    bdpt = images.image(SMOOTH).mean()
+    assert 0.15 < bdpt < 0.3
+    assert abs(np.mean(longer) - bdpt) < 0.05, (np.mean(longer), bdpt)
 
 
 def test_a_scene_without_mirrors_has_no_specular_class(diffuse_furnace):
@@ -164,8 +207,8 @@ def test_weighted_parts_add_up_and_weights_are_shares(mixed):
 def test_seed_weights_with_no_ray_bundles_give_bdpt_everything(mixed):
     images = BDPTImages(mixed)
     images.add(1, np.full(36, 2, dtype=np.int64), seed_counts=np.full(36, 2.0), bundle_count=0.0)
-    np.testing.assert_allclose(images.image(SEED), images.image(SMOOTH) + images.image(SPECULAR) + images.image(EMISSION),
-                               rtol=1e-12)
+    np.testing.assert_allclose(images.image(SEED),
+                               sum(images.image(kind) for kind in (SMOOTH, DIRECT, SPECULAR, EMISSION)), rtol=1e-12)
     np.testing.assert_allclose(images.seed_weight_image(), 1.0)
 
 
@@ -303,6 +346,8 @@ def test_the_plan_minimises_the_count_aware_objective(mixed):
     engine = CombinedRenderer(mixed, **SMALL, cost_bdpt=1e-5, cost_iteration=1e-4)
     pilot = engine.run_pilot()
     pilot.var_splats = 0.9 * np.where(np.isfinite(pilot.var_bdpt), pilot.var_bdpt, 0.0)  # splats: most of the variance
+    # a ray-bundle floor, so that BDPT shares the smooth class (this furnace's chain has almost no error)
+    pilot.var_fixed = np.full_like(pilot.var_fixed, 0.02)
     aware = engine.plan()
     assert aware.predicted_variance == pytest.approx(count_aware_objective(pilot, aware), rel=1e-9)
     splats = pilot.var_splats
@@ -324,8 +369,8 @@ def test_the_specular_variance_is_pooled_over_its_own_radius(mixed):
     """var(S + D) - var(S) over ``pool_specular`` pixels, the smooth class's variance over ``pool_bdpt``."""
     engine = CombinedRenderer(mixed, pilot_stride=1, **{**SMALL, "pool_bdpt": 0}, pool_specular=2)
     pilot = engine.run_pilot()
-    smooth = pilot.smooth_batches.mean(axis=3).var(axis=0, ddof=1)
-    both = (pilot.smooth_batches + pilot.specular_batches).mean(axis=3).var(axis=0, ddof=1)
+    smooth = (pilot.smooth_batches + pilot.direct_batches).mean(axis=3).var(axis=0, ddof=1)
+    both = (pilot.smooth_batches + pilot.direct_batches + pilot.specular_batches).mean(axis=3).var(axis=0, ddof=1)
     assert np.allclose(pilot.var_bdpt, smooth)  # radius 0: each pixel its own
     assert np.allclose(pilot.var_specular, np.maximum(box_filter(both, 2) - box_filter(smooth, 2), 0.0))
     assert np.any(pilot.var_specular > 0) and not np.allclose(pilot.var_specular, np.maximum(both - smooth, 0.0))

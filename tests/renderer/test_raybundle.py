@@ -25,6 +25,7 @@ from renderer.kernels.raybundle import (
 from renderer.raybundle import GATHERS, RayBundleIteration, iteration_direction
 from renderer.scene.builtin import load_builtin, reference
 from renderer.scene.model import ROUGH_CONDUCTOR
+from tests.renderer.handmade import blend, diffuse, materials, rough
 from tests.renderer.raybundle_scenes import ALBEDO, LE, box_quads, enclosure, one_thread, scene_of_quads  # noqa: F401 (fixture)
 
 def test_transfer_line_conserves_power_on_any_list_of_hits():
@@ -362,22 +363,60 @@ def test_the_new_chains_first_steps_have_the_single_chains_expectation(one_threa
     assert np.all(np.abs(t) < 6.0), t
 
 
-def test_without_the_glossy_first_paths_only_the_non_lambertian_patches_lose_their_source():
-    # In the GGX room every patch loses its first-shot source (so its first state is dark); in
-    # the diffuse enclosure nothing changes at all.
-    kernel_scene = _glossy_room()
-    for scene, changed in ((kernel_scene, True), (prepare_scene(enclosure())[0], False)):
-        full, split = (RayBundleIteration(scene, patches=300, lines=8, eye_spp=1, chains=1, burn_in=0, seed=2,
-                                          glossy_first=g) for g in (True, False))
-        glossy = full.source.lambertian == 0
-        assert glossy.any() == changed
-        assert np.all(split.source.pdf_w[glossy] == 0.0)
-        np.testing.assert_array_equal(split.source.pdf_w[~glossy], full.source.pdf_w[~glossy])
-        np.testing.assert_array_equal(split.states[0][~glossy], full.states[0][~glossy])
-        assert np.all(split.states[0][glossy] == 0.0)
-        assert not changed or full.states[0][glossy].max() > 0.0
+def _room_of(rows):
+    """The glossy room's quads with materials ``rows`` (material 0 on every triangle)."""
+    scene = scene_of_quads([box_quads(1.0, inward=True), box_quads(0.15, inward=False)], [False, True], size=12)
+    return prepare_scene(scene._replace(materials=materials(rows)))[0]
+
+
+def test_without_the_glossy_first_paths_the_source_keeps_the_lambertian_lobes_only():
+    """``glossy_first=False``: each patch's first-shot source is its Lambertian lobes' part, from the same samples.
+
+    A GGX room has no Lambertian lobe: every first state is dark. A blend of 40% diffuse and
+    60% GGX: the first state of the same room made of the diffuse child at 40%. A diffuse
+    enclosure: nothing changes.
+    """
+    albedo = tuple(ALBEDO)
+    blend_room = _room_of([blend(1, 2, 0.6), diffuse(albedo), rough(albedo, 0.3)])
+    diffuse_part = _room_of([diffuse(tuple(0.4 * ALBEDO))])
+    options = dict(patches=300, lines=8, eye_spp=1, chains=1, burn_in=0, seed=2)
+    for scene, expected in ((_glossy_room(), None), (blend_room, diffuse_part), (prepare_scene(enclosure())[0], "same")):
+        full, split = (RayBundleIteration(scene, glossy_first=g, **options) for g in (True, False))
+        np.testing.assert_array_equal(split.source.pdf_w, full.source.pdf_w)  # the same light samples
+        if expected is None:
+            assert np.all(split.states[0] == 0.0) and full.states[0].max() > 0.0
+        elif expected == "same":
+            np.testing.assert_allclose(split.states[0], full.states[0], rtol=1e-12, atol=0)
+        else:
+            lambertian = RayBundleIteration(expected, **options).states[0]
+            assert lambertian.max() > 0.0 and full.states[0].max() > 1.1 * lambertian.max()
+            np.testing.assert_allclose(split.states[0], lambertian, rtol=1e-10, atol=1e-14)
     with pytest.raises(ValueError, match="glossy_first"):
-        RayBundleIteration(kernel_scene, patches=300, lines=8, eye_spp=1, first_shot=False, glossy_first=False)
+        RayBundleIteration(blend_room, patches=300, lines=8, eye_spp=1, first_shot=False, glossy_first=False)
+
+
+@pytest.mark.parametrize("eye_per_iteration", [1, 2, 4])
+def test_the_first_shots_part_of_the_image_is_what_its_iterations_gathered(one_thread, eye_per_iteration):
+    """``image - direct_part`` is, bit for bit up to rounding, the image of the same chain with no first shot at the eye.
+
+    After whole turns of the eye blocks the part is every eye sample's first shot (``direct_image()``).
+    """
+    kernel_scene = _glossy_room()
+    pair = [RayBundleIteration(kernel_scene, patches=300, lines=24, eye_spp=4, eye_per_iteration=eye_per_iteration,
+                               burn_in=2, seed=5) for _ in range(2)]
+    pair[1].eye.direct[:] = 0.0
+    blocks = 4 // eye_per_iteration
+    for engine in pair:
+        engine.iterate(3 * blocks + 1)
+    with_direct, without = pair
+    assert np.count_nonzero(with_direct.direct_part) > 0.5 * with_direct.direct_part.size  # not a vacuous check
+    np.testing.assert_allclose(with_direct.image - with_direct.direct_part, without.image, rtol=1e-12, atol=1e-12)
+    block_images = [with_direct.direct_image(b) for b in range(blocks)]
+    np.testing.assert_allclose(np.mean(block_images, axis=0), with_direct.direct_image(), rtol=1e-12)
+    whole_turns = RayBundleIteration(kernel_scene, patches=300, lines=24, eye_spp=4,
+                                     eye_per_iteration=eye_per_iteration, burn_in=2, seed=5)
+    whole_turns.iterate(3 * blocks)
+    np.testing.assert_allclose(whole_turns.direct_part, whole_turns.direct_image(), rtol=1e-12)
 
 
 def test_emission_image_agrees_with_the_eye_samples_emission_row_by_row():
