@@ -61,6 +61,7 @@ from renderer.raybundle import DEFAULT_EYE_SPP, DEFAULT_FIRST_SHOT_EYE, BatchMea
 from renderer.scene.model import BLEND, CONDUCTOR, DIFFUSE
 
 WEIGHTINGS = ("prefix", "seed")
+FIRST_SHOT_START = 32  # first-shot pairs per pixel at the eye before the plan, with a budget
 GLOSSY_FIRST = ("bundles", "bdpt")  # who renders the light first reflected by a glossy lobe
 OBJECTIVES = ("relative", "absolute")
 SPLAT_BLOCKS = 8
@@ -294,6 +295,7 @@ class Pilot:
     var_bundles: np.ndarray  # per-iteration variance of the ray-bundle image, [H, W]
     var_fixed: np.ndarray  # the plan's iteration floor: var_first_shot + var_bias, [H, W]
     var_first_shot: np.ndarray  # variance of the ray bundles' first shot at the eye (fixed for the run), [H, W]
+    var_first_shot_light: np.ndarray  # its light-sample part (an upper bound), [H, W]
     var_bias: np.ndarray  # squared bias of the rest of the ray-bundle image (their patch limit), [H, W]
     var_smooth: np.ndarray  # per-sample variance of BDPT's smooth class (three or more segments), [H, W]
     var_direct: np.ndarray  # per-sample variance of BDPT's direct class (two segments), [H, W]
@@ -326,6 +328,8 @@ class Plan:
     predicted_variance: float  # objective per round's budget
     precision_bdpt: np.ndarray  # a_p = 1 / var_b, guarded, [H, W]
     precision_bundles: np.ndarray  # b_p = 1 / var_r, guarded, [H, W]
+    refined: np.ndarray | None = None  # [H, W] pixels whose first shot at the eye was refined (None: none tried)
+    refine_seconds: float = 0.0
 
 
 class CombinedRenderer:
@@ -378,7 +382,7 @@ class CombinedRenderer:
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,
                  first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None, chains: int = 1,
-                 glossy_first: str | None = None):
+                 glossy_first: str | None = None, first_shot_start: int = FIRST_SHOT_START):
         if weights not in WEIGHTINGS:
             raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
         if glossy_first is None:  # BDPT takes them wherever the weighting lets it (docs/combined.md)
@@ -431,9 +435,17 @@ class CombinedRenderer:
         # against 0.0017 and 0.0067, third session). The main run's ``chains`` branch from it
         # (:meth:`renderer.raybundle.RayBundleIteration.branch`), without a burn-in of their own.
         self.main_chains = int(chains)
+        for name, value in (("first_shot_eye", first_shot_eye), ("first_shot_start", first_shot_start)):
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ValueError(f"combined: {name} must be a positive integer (sample pairs per pixel), got {value!r}")
+        # with a budget and the prefix weights the chain starts with first_shot_start pairs and
+        # refines where it pays (:meth:`_refine_first_shot`); else it has them all from the start
+        self.first_shot_eye = int(first_shot_eye)
+        staged = budget is not None and weights == "prefix" and first_shot_start < first_shot_eye
+        self.first_shot_start = int(first_shot_start) if staged else None
         self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in,
-                                   first_shot_eye=first_shot_eye, eye_per_iteration=eye_per_iteration, chains=1,
-                                   glossy_first=not glossy_to_bdpt)
+                                   first_shot_eye=self.first_shot_start or self.first_shot_eye,
+                                   eye_per_iteration=eye_per_iteration, chains=1, glossy_first=not glossy_to_bdpt)
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
         self.pilot: Pilot | None = None
@@ -449,6 +461,7 @@ class CombinedRenderer:
         self._dither = np.modf(np.arange(1, self.height * self.width + 1) * 0.6180339887498949)[0].reshape(
             self.height, self.width)
         self.main_seconds = 0.0
+        self._started = None  # when the pilot began: the budget runs from there
 
     def compile(self) -> float:
         """Compile (or load) every kernel on empty work, so that the pilot times only rendering."""
@@ -493,7 +506,7 @@ class CombinedRenderer:
         """
         seed = _stream(self.seed, _PILOT_STREAM)
         share = None if self.budget is None else 0.5 * self.pilot_share * self.budget  # seconds per technique
-        start = time.perf_counter()
+        start = self._started = time.perf_counter()
         self.bundles = RayBundleIteration(self.kernel_scene, seed=_stream(self.seed, _BUNDLE_STREAM),
                                           incoming_terms=self.weights == "seed",
                                           **{**self.bundle_options, "burn_in": _PILOT_BURN_IN})
@@ -574,7 +587,9 @@ class CombinedRenderer:
         if self.main_chains > 1:
             chain.branch(self.main_chains)
         cost_bdpt, cost_iteration = self.given_costs
-        self.pilot = Pilot(var_bdpt, var_specular, var_bundles, var_first_shot + var_bias, var_first_shot, var_bias,
+        var_first_shot_light = np.minimum(self._pooled_apart(chain.first_shot_light_variance()), var_first_shot)
+        self.pilot = Pilot(var_bdpt, var_specular, var_bundles, var_first_shot + var_bias, var_first_shot,
+                           var_first_shot_light, var_bias,
                            var_smooth, var_direct, mean, smooth, direct, specular, smooth_splats, direct_splats,
                            specular_splats, light_paths, var_splats, var_smooth_splats, var_direct_splats, mask,
                            cost_bdpt or bdpt_cost, cost_iteration or iteration_seconds,
@@ -603,7 +618,10 @@ class CombinedRenderer:
         The emission seen directly is not weighted (:meth:`_bundle_emission`), so its variance
         is left out (the seed weighting weights the eye samples' own, which stays in).
         """
-        own = chain.fixed_variance(terms=self.weights == "seed", emission=False)
+        return self._pooled_apart(chain.fixed_variance(terms=self.weights == "seed", emission=False))
+
+    def _pooled_apart(self, own: np.ndarray) -> np.ndarray:
+        """``own`` [H, W] pooled over the ``pool_bdpt`` neighbourhood without each pixel itself (at least radius 1)."""
         return np.maximum(leave_one_out_pool(own, max(1, self.pool_bdpt)), 0.0)  # sums' rounding can dip below 0
 
     def _bundle_emission(self) -> np.ndarray:
@@ -683,7 +701,70 @@ class CombinedRenderer:
             return self.planned
         found = solve_pixels(model, pilot.cost_bdpt, pilot.cost_iteration, round_budget, tolerance=1e-4)
         self.planned = Plan(found.sampler_counts.reshape(a.shape), found.iterations, found.variance, a, b)
+        if self.first_shot_start is not None:
+            started = time.perf_counter()
+            self.planned.refined = self._refine_first_shot(round_budget, importance)
+            self.planned.refine_seconds = time.perf_counter() - started
         return self.planned
+
+    def _refine_first_shot(self, round_budget: float, importance: np.ndarray | None) -> np.ndarray:
+        """Take the first shot at the eye to ``first_shot_eye`` pairs where that pays, [H, W] mask of those pixels.
+
+        The chain started with ``first_shot_start`` pairs per pixel. More pairs lower the first
+        shot's variance ``var_fs`` by its light-sample part times ``1 - start / first_shot_eye``
+        (the part measured as independent samples would have it, an upper bound); the image's
+        term of two segments, BDPT's direct class and the first shot at their inverse-variance
+        weights, then falls from ``1 / (P_2 + 1 / var_fs)`` to the same with the lower
+        ``var_fs`` (``P_2`` BDPT's precision at the plan's final counts). The time the pairs
+        take the main run costs it what a second of its rounds
+        lowers the plan's objective at the time left (:meth:`_objective`; less than ``V / T``
+        where the ray bundles' floors, which no time lowers, hold much of it). A pixel is
+        refined when the first exceeds the second at the seconds per pair the set-up measured. The choice rests on the pilot, the plan and ``var_fs``, which is pooled
+        over the *other* pixels, so it does not depend on the pixel's own first shot, whose
+        expectation it therefore leaves alone. A refined pixel's ``var_fs`` is the same prediction,
+        not measured again: the weights of a pixel would then depend, through its neighbours'
+        choices, on its own first shot.
+        """
+        chain, pilot, plan = self.bundles, self.pilot, self.planned
+        left = self.budget - (time.perf_counter() - self._started)
+        shape = (self.height, self.width)
+        start_pairs = self.first_shot_start
+        if left <= 0 or chain.first_shot_seconds <= 0:  # no time left, or no first shot at the eye
+            refined = np.zeros(shape, dtype=bool)
+        else:
+            rounds = left / round_budget
+            counts = plan.bdpt_rate * rounds
+            direct = bdpt_precision(counts, precisions(pilot.var_direct), pilot.var_direct_splats, float(counts.mean()))
+            q = np.ones(shape) if importance is None else importance
+            saved = pilot.var_first_shot_light * (1.0 - start_pairs / self.first_shot_eye)
+            before = direct + precisions(pilot.var_first_shot)
+            after = direct + precisions(pilot.var_first_shot - saved)
+            gain = q * (1.0 / np.where(before > 0, before, np.inf) - 1.0 / np.where(after > 0, after, np.inf))
+            seconds_per_pair = chain.first_shot_seconds / (chain.first_shot_pairs.sum() * chain.eye_spp)
+            # what a second of the main run is worth: the objective's fall with 1% more rounds
+            # (not V / T: the floors do not fall with the time)
+            per_second = (self._objective(rounds, q) - self._objective(1.01 * rounds, q)) / (0.01 * left)
+            price = per_second * seconds_per_pair * (self.first_shot_eye - start_pairs)
+            refined = gain > price
+        chain.refine_first_shot(refined, self.first_shot_eye)
+        if refined.any():
+            pilot.var_first_shot = np.where(refined, pilot.var_first_shot - saved, pilot.var_first_shot)
+            pilot.var_first_shot_light = np.where(refined, pilot.var_first_shot_light - saved,
+                                                  pilot.var_first_shot_light)
+            pilot.var_fixed = pilot.var_first_shot + pilot.var_bias
+        return refined
+
+    def _objective(self, rounds: float, importance: np.ndarray) -> float:
+        """The plan's objective (C.2) after ``rounds`` rounds of its rates, with BDPT's precision (C.1a)."""
+        plan, pilot = self.planned, self.pilot
+        counts = plan.bdpt_rate * rounds
+        own = bdpt_precision(counts, plan.precision_bdpt, pilot.var_splats, float(counts.mean()))
+        b, iterations = plan.precision_bundles, plan.iterations_rate * rounds
+        total = own + iterations * b / (1.0 + pilot.var_fixed * b * iterations)
+        shared = np.where(total > 0, 1.0 / np.where(total > 0, total, 1.0), 0.0)
+        specular = np.where((pilot.var_specular > 0) & (counts > 0), pilot.var_specular / np.where(counts > 0, counts, 1.0),
+                            0.0)
+        return float(np.sum(importance * (shared + specular)))
 
     # -- 3. main run ----------------------------------------------------------------------
 

@@ -144,7 +144,8 @@ def eye_samples(kernel_scene: KernelScene, bundle: BundleData, eye_spp: int, see
     """The fixed primary hits: ``eye_spp`` jittered samples per pixel.
 
     With ``first_shot_samples > 0`` each hit also gets its first-shot direct light from that
-    many sample pairs (eq. 5.4, 5.6); else the direct fields are zero.
+    many sample pairs (eq. 5.4, 5.6; :func:`refine_first_shot` adds more); else the direct
+    fields are zero.
     """
     cam = kernel_scene.camera
     n = cam.width * cam.height * eye_spp
@@ -154,12 +155,21 @@ def eye_samples(kernel_scene: KernelScene, bundle: BundleData, eye_spp: int, see
         np.empty(n, dtype=np.int32),
         np.empty((n, 3), dtype=np.int32),
         *(np.zeros((n, 3)) for _ in range(9)),
+        np.zeros(n),
     )
     find_eye_samples(kernel_scene, bundle, eye_spp, np.uint64(seed), *arrays[:10])
     if first_shot_samples > 0:
-        eye_first_shot(kernel_scene, arrays, first_shot_samples, np.uint64(seed), arrays.direct, arrays.direct_rw,
-                       arrays.direct_rb)
+        refine_first_shot(kernel_scene, arrays, np.arange(n), 0, first_shot_samples, seed)
     return arrays
+
+
+def refine_first_shot(kernel_scene: KernelScene, eye: EyeSamples, rows: np.ndarray, done: int, total: int,
+                      seed: int) -> None:
+    """Take the first shot of eye samples ``rows`` from ``done`` to ``total`` sample pairs each (in place)."""
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    if total > done and rows.size:
+        eye_first_shot(kernel_scene, eye, rows, int(done), int(total), np.uint64(seed), eye.direct, eye.direct_rw,
+                       eye.direct_rb, eye.direct_moment)
 
 
 def patch_light_samples(kernel_scene: KernelScene, bundle: BundleData, n_samples: int, seed: int,
@@ -353,15 +363,18 @@ class RayBundleIteration:
         self.burn_in = max(self.burn_in, self.layers or 0)  # every layer filled before the average
         self.bundle = bundle_data(kernel_scene, self.patches)
         self.lines = default_lines(self.patches, self.bundle.radius) if lines is None else _positive_int("lines", lines)
-        self.eye = eye_samples(kernel_scene, self.bundle, self.eye_spp, self.seed, first_shot_eye)
+        self.eye = eye_samples(kernel_scene, self.bundle, self.eye_spp, self.seed)
+        cam = kernel_scene.camera
+        self.first_shot_pairs = np.zeros(cam.height * cam.width, dtype=np.int64)  # per eye sample, by pixel
+        self.first_shot_seconds = 0.0  # spent on the first shot at the eye
+        self._direct_at_eye = self.first_shot and not 0 <= max_depth < 2  # else no direct light there
+        self.refine_first_shot(np.ones((cam.height, cam.width), dtype=bool), first_shot_eye * self.eye_spp)
         if glossy_first not in (True, False):
             raise ValueError(f"glossy_first: expected True or False, got {glossy_first!r}")
         if not glossy_first and not self.first_shot:
             raise ValueError("glossy_first=False: needs the first shot (the source it leaves out)")
         self.source = patch_light_samples(kernel_scene, self.bundle, first_shot_patch, self.seed,
                                           lambertian_only=not glossy_first)
-        if 0 <= max_depth < 2:  # no room for the direct light at the eye (two segments)
-            self.eye.direct[:] = 0.0
         self.n_channels = ALL_CHANNELS if incoming_terms else RADIANCE_CHANNELS * max(1, self.layers or 1)
         n_patches, n_vertices = self.patches.n_patches, self.patches.n_vertices
         self.states = [np.zeros((n_patches, 2, self.n_channels)) for _ in range(self.chains)]
@@ -416,6 +429,32 @@ class RayBundleIteration:
         """The running average of the eye images [H, W, 3] (zeros before any iteration)."""
         return self.total / max(self.iterations, 1)
 
+    def refine_first_shot(self, pixels: np.ndarray, pairs: int) -> None:
+        """Take the first shot at the eye of ``pixels`` ([H, W] mask) to ``pairs`` sample pairs per pixel.
+
+        The pairs are shared out over the pixel's eye samples (rounded up); a pixel that has
+        as many already keeps its values. The pairs of an eye sample are the same whenever
+        they are drawn, so a refined first shot equals one of that many pairs at once (up to
+        rounding), and refining pixels chosen from anything but their own first shot keeps
+        the image unbiased. Images of steps run before a refinement hold the earlier values.
+        """
+        if not self._direct_at_eye:
+            return
+        per_sample = -(-_positive_int("pairs", pairs) // self.eye_spp)
+        pixels = np.asarray(pixels, dtype=bool).ravel()
+        if pixels.shape != self.first_shot_pairs.shape:
+            raise ValueError(f"refine_first_shot: expected a mask of {self.first_shot_pairs.size} pixels, "
+                             f"got {pixels.size}")
+        start = time.perf_counter()
+        for done in np.unique(self.first_shot_pairs[pixels]):
+            chosen = np.flatnonzero(pixels & (self.first_shot_pairs == done))
+            if done < per_sample:
+                rows = (chosen[:, None] * self.eye_spp + np.arange(self.eye_spp)).ravel()
+                refine_first_shot(self.kernel_scene, self.eye, rows, done, per_sample, self.seed)
+                self.first_shot_pairs[chosen] = per_sample
+        self._direct_blocks = None
+        self.first_shot_seconds += time.perf_counter() - start
+
     @property
     def next_block(self) -> int:
         """The block of eye samples the next gathered step reads (they take turns: ``eye_per_iteration``)."""
@@ -466,6 +505,20 @@ class RayBundleIteration:
         if emission and not eye_emission:
             own = own + self.emission_variance.mean(axis=1).reshape(shape)
         return own
+
+    def first_shot_light_variance(self) -> np.ndarray:
+        """The light-sample part of :meth:`fixed_variance`'s first shot [H, W], as independent samples would have it.
+
+        Per eye sample, the spread of its sample pairs' values over their number (from
+        ``eye.direct_moment``); per pixel their mean over ``eye_spp``. The rest of the first
+        shot's variance is the spread of the eye samples' positions, which more pairs do not
+        lower. The pairs are well spread, so their real error is smaller: an upper bound.
+        """
+        shape = (self.height, self.width)
+        samples = np.repeat(np.maximum(self.first_shot_pairs, 1), self.eye_spp)
+        mean = self.eye.direct.mean(axis=1)
+        spread = np.maximum(self.eye.direct_moment - mean * mean, 0.0) / (2 * samples)
+        return spread.reshape(*shape, self.eye_spp).mean(axis=2) / self.eye_spp
 
     def _gathered(self, values: np.ndarray) -> np.ndarray:
         """The state or flux the gather reads: with layers, their sum (every path within the bound)."""

@@ -140,36 +140,44 @@ def _on_side(n_g, side, w):
 
 
 @jit
-def eye_first_shot(scene, eye, n_samples, seed, radiance, incoming_rw, incoming_rb):
-    """Direct light at the fixed primary hits, ``n_samples`` sample pairs each.
+def eye_first_shot(scene, eye, rows, done, total, seed, radiance, incoming_rw, incoming_rb, moment):
+    """Direct light at the fixed primary hits ``rows``: their sample pairs ``done .. total - 1`` added to the first ``done``.
 
     Per eye sample ``s``: ``radiance[s] = mean f(w_eye, w) cos_s Le / pdf_w`` (eq. 5.4),
     ``incoming_rw[s] = mean Le^2 / pdf_w / 2pi`` and ``incoming_rb[s] = mean Le^2 / pdf_w``
     over the samples arriving on the side the eye sees: the direct parts of ``I_1, I_2``
-    (eq. 5.6). Emission seen directly is not included (it stays in ``eye.emission``).
+    (eq. 5.6), and ``moment[s]`` the mean square of the samples' values (RGB means of the
+    radiance terms; the light-sample spread the combined renderer reads: ``(moment - mean^2) /
+    (2 total)`` is the variance of the mean of independent samples, which the well-spread pairs
+    beat); means over ``total`` pairs, the rows' values holding the means of their first
+    ``done`` (ignored for ``done = 0``). Pair ``k`` of a hit is always the same, so a first
+    shot refined from ``done`` pairs equals one of ``total`` pairs at once up to rounding.
+    Emission seen directly is not included (it stays in ``eye.emission``).
     """
     _eye_first_shot_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
-                             scene.max_depth, scene.rr_depth, eye, n_samples, seed, radiance, incoming_rw, incoming_rb)
+                             scene.max_depth, scene.rr_depth, eye, rows, done, total, seed, radiance, incoming_rw,
+                             incoming_rb, moment)
 
 
 @parallel_jit
-def _eye_first_shot_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, eye, n_samples,
-                             seed, radiance, incoming_rw, incoming_rb):
-    for s in prange(radiance.shape[0]):
+def _eye_first_shot_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, eye, rows, done,
+                             total, seed, radiance, incoming_rw, incoming_rb, moment):
+    for i in prange(rows.shape[0]):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
         stack = new_stack()
-        # np.int64: the prange index is uint64 in the parallel code, and the callee would compile twice
-        _eye_sample_first_shot(scene, eye, n_samples, seed, np.int64(s), stack, radiance, incoming_rw,
-                               incoming_rb)
+        _eye_sample_first_shot(scene, eye, done, total, seed, rows[i], stack, radiance, incoming_rw, incoming_rb,
+                               moment)
 
 
 @jit
-def _eye_sample_first_shot(scene, eye, n_samples, seed, s, stack, radiance, incoming_rw, incoming_rb):
+def _eye_sample_first_shot(scene, eye, done, total, seed, s, stack, radiance, incoming_rw, incoming_rb, moment):
     """Row ``s`` of :func:`eye_first_shot`."""
-    for c in range(3):
-        radiance[s, c] = 0.0
-        incoming_rw[s, c] = 0.0
-        incoming_rb[s, c] = 0.0
+    if done == 0:
+        moment[s] = 0.0
+        for c in range(3):
+            radiance[s, c] = 0.0
+            incoming_rw[s, c] = 0.0
+            incoming_rb[s, c] = 0.0
     if eye.patch[s] < 0:
         return
     side = eye.side[s]
@@ -180,22 +188,27 @@ def _eye_sample_first_shot(scene, eye, n_samples, seed, s, stack, radiance, inco
     wi = to_local(frame, vec.row(eye.to_eye, s))
     key = sample_key(seed, _EYE_STREAM + s, 0)
     s0, s1, s2 = uniform(key, 0), uniform(key, 1), uniform(key, 2)
-    rad = (0.0, 0.0, 0.0)
-    squared = (0.0, 0.0, 0.0)
+    kept = 2.0 * done  # the sums so far
+    rad = vec.scale(vec.row(radiance, s), kept)
+    second = moment[s] * kept
+    squared = vec.scale(vec.row(incoming_rb, s), kept)
     side_normal = n_g if side == 0 else vec.neg(n_g)
-    for k in range(2 * n_samples):
+    for k in range(2 * done, 2 * total):
         u0, u1, u2 = _spread(k // 2, s0, s1, s2)
         w, le, pdf_w = _direct_sample(scene, x, side_normal, False, k % 2, u0, u1, u2, stack)
         if pdf_w <= 0.0 or not _on_side(n_g, side, w):
             continue
         wo = to_local(frame, w)
         f = bsdf_eval(scene.materials, m, wi, wo)
-        rad = vec.add(rad, vec.scale(vec.mul(f, le), abs(wo[2]) / pdf_w))
+        value = vec.scale(vec.mul(f, le), abs(wo[2]) / pdf_w)
+        rad = vec.add(rad, value)
+        second += ((value[0] + value[1] + value[2]) / 3.0) ** 2
         squared = vec.add(squared, vec.scale(vec.mul(le, le), 1.0 / pdf_w))
+    moment[s] = second / (2 * total)
     for c in range(3):
-        radiance[s, c] = rad[c] / (2 * n_samples)
-        incoming_rw[s, c] = squared[c] / (2 * n_samples * TWO_PI)
-        incoming_rb[s, c] = squared[c] / (2 * n_samples)
+        radiance[s, c] = rad[c] / (2 * total)
+        incoming_rw[s, c] = squared[c] / (2 * total * TWO_PI)
+        incoming_rb[s, c] = squared[c] / (2 * total)
 
 
 @jit_noalloc

@@ -98,6 +98,7 @@ class EyeSamples(NamedTuple):
     direct: np.ndarray  # [S, 3] first-shot direct radiance reflected towards the camera (eq. 5.4), or 0
     direct_rw: np.ndarray  # [S, 3] its part of the incoming term I_1 (eq. 5.6), or 0
     direct_rb: np.ndarray  # [S, 3] its part of the incoming term I_2 (eq. 5.6), or 0
+    direct_moment: np.ndarray  # [S] mean square of its sample pairs' values (RGB means): their spread
 
 
 @jit

@@ -376,6 +376,37 @@ def test_the_specular_variance_is_pooled_over_its_own_radius(mixed):
     assert np.any(pilot.var_specular > 0) and not np.allclose(pilot.var_specular, np.maximum(both - smooth, 0.0))
 
 
+def test_the_first_shot_at_the_eye_is_refined_where_the_time_left_pays_for_it(mixed):
+    """With a budget the chain starts with ``first_shot_start`` pairs; the plan refines the pixels where that pays.
+
+    When a second of the main run is worth nothing every pixel whose first shot has noise to
+    lose is refined (here all); when no time is left, none. Without a budget, or with the seed
+    weights, every pixel has ``first_shot_eye`` pairs from the start.
+    """
+    options = dict(SMALL, eye_spp=2, first_shot_eye=16, first_shot_start=4, cost_bdpt=1e-5, cost_iteration=1e-4)
+    for free_time in (True, False):
+        engine = CombinedRenderer(mixed, budget=0.5, **options)
+        pilot = engine.run_pilot()
+        assert np.all(engine.bundles.first_shot_pairs == 2)  # 4 pairs per pixel, over 2 eye samples
+        assert np.all(pilot.var_first_shot_light > 0)
+        before = pilot.var_first_shot.copy()
+        if free_time:
+            engine._objective = lambda rounds, importance: 1.0  # a flat objective: a second buys nothing
+        else:
+            engine.budget = 1e-9  # no time left
+        refined = engine.plan().refined
+        pairs = engine.bundles.first_shot_pairs.reshape(refined.shape)
+        np.testing.assert_array_equal(pairs, np.where(refined, 8, 2))
+        assert refined.all() if free_time else not refined.any()
+        # a refined pixel's variance is predicted from what was measured before (its light part at 4 / 16)
+        np.testing.assert_array_less(pilot.var_first_shot[refined], before[refined])
+        np.testing.assert_array_equal(pilot.var_first_shot[~refined], before[~refined])
+    for extra in (dict(), dict(budget=0.5, weights="seed")):
+        engine = CombinedRenderer(mixed, **{**options, **extra})
+        engine.run_pilot()
+        assert np.all(engine.bundles.first_shot_pairs == 8) and engine.plan().refined is None
+
+
 def test_the_main_runs_chains_branch_from_the_pilots_one(diffuse_furnace):
     engine = CombinedRenderer(diffuse_furnace, chains=2, **SMALL)
     engine.run_pilot()

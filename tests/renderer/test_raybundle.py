@@ -419,6 +419,27 @@ def test_the_first_shots_part_of_the_image_is_what_its_iterations_gathered(one_t
     np.testing.assert_allclose(whole_turns.direct_part, whole_turns.direct_image(), rtol=1e-12)
 
 
+def test_a_refined_first_shot_equals_one_of_as_many_pairs_at_once():
+    """8 pairs refined to 32 on half the pixels: those are the 32-pair shot's, the others the 8-pair one's."""
+    kernel_scene = _glossy_room()
+    options = dict(patches=300, lines=8, eye_spp=4, burn_in=0, seed=4)
+    coarse, fine = (RayBundleIteration(kernel_scene, first_shot_eye=pairs, **options) for pairs in (8, 32))
+    refined = RayBundleIteration(kernel_scene, first_shot_eye=8, **options)
+    pixels = np.zeros((12, 12), dtype=bool)
+    pixels[::2] = True
+    refined.refine_first_shot(pixels, 32)
+    rows = np.repeat(pixels.ravel(), 4)
+    assert not np.allclose(fine.eye.direct[rows], coarse.eye.direct[rows])
+    for name in ("direct", "direct_rw", "direct_rb"):
+        np.testing.assert_allclose(getattr(refined.eye, name)[rows], getattr(fine.eye, name)[rows], rtol=1e-12,
+                                   atol=1e-15)
+        np.testing.assert_array_equal(getattr(refined.eye, name)[~rows], getattr(coarse.eye, name)[~rows])
+    np.testing.assert_array_equal(refined.first_shot_pairs, np.where(pixels.ravel(), 8, 2))
+    np.testing.assert_allclose(refined.direct_image()[pixels], fine.direct_image()[pixels], rtol=1e-12, atol=1e-15)
+    with pytest.raises(ValueError, match="mask of 144 pixels"):
+        refined.refine_first_shot(np.ones(10, dtype=bool), 64)
+
+
 def test_emission_image_agrees_with_the_eye_samples_emission_row_by_row():
     # The emission seen directly, from its own camera samples, and the emission the eye
     # samples see (another shift of the same sequence, so independent) estimate the same pixel
