@@ -203,11 +203,13 @@ def sample_blocks(counts: np.ndarray, n_blocks: int) -> np.ndarray:
 class BDPTImages:
     """BDPT samples with per-pixel counts, kept by class (smooth, specular, emission, direct, seed-weighted)."""
 
-    def __init__(self, kernel_scene: KernelScene, heuristic: str = "power", glossy_first_specular: bool = False):
+    def __init__(self, kernel_scene: KernelScene, heuristic: str = "power", glossy_first_specular: bool = False,
+                 seed_weighted: bool = False):
         if heuristic not in HEURISTICS:
             raise ValueError(f"combined: bdpt_heuristic must be one of {', '.join(HEURISTICS)}, got {heuristic!r}")
         self.kernel_scene = kernel_scene
         self.glossy_first_specular = bool(glossy_first_specular)  # light first reflected by a glossy lobe: specular
+        self.seed_weighted = bool(seed_weighted)  # the seed class and weights (:data:`SEED`) are kept
         self.tag, self.param = HEURISTICS[heuristic]
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
@@ -231,7 +233,8 @@ class BDPTImages:
         rays = np.zeros(counts.shape[0], dtype=np.int64)
         combined_pass(self.kernel_scene, np.uint64(seed), self.counts.copy(), counts,
                       sample_blocks(counts, SPLAT_BLOCKS), self.tag, self.param, n_bdpt, float(bundle_count),
-                      self.glossy_first_specular, self.camera, self._block_splats, self.seed_weight, bad, rays)
+                      self.glossy_first_specular, self.seed_weighted, self.camera, self._block_splats,
+                      self.seed_weight, bad, rays)
         self._splats = None
         self.counts += counts
         self.bad_samples += int(bad.sum())
@@ -450,7 +453,7 @@ class CombinedRenderer:
         self.height, self.width = cam.height, cam.width
         self.pilot: Pilot | None = None
         self.planned: Plan | None = None
-        self.bdpt = BDPTImages(kernel_scene, bdpt_heuristic, glossy_to_bdpt)
+        self.bdpt = BDPTImages(kernel_scene, bdpt_heuristic, glossy_to_bdpt, seed_weighted=weights == "seed")
         self.bundles: RayBundleIteration | None = None
         self.bundle_total = np.zeros((self.height, self.width, 3))
         self.bundle_direct = np.zeros_like(self.bundle_total)  # the first shot's part of bundle_total

@@ -145,8 +145,12 @@ def _add(images, kind, row, col, value, scale):
 
 @jit_noalloc
 def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag, param, n_bdpt_image, n_bundles,
-                    glossy_first_specular, mirror_cam, mirror_light, scratch, camera, splat, seed_weight):
-    """One pixel sample into ``camera[kind]`` and ``splat[kind]``; returns ``(rays, dropped)``."""
+                    glossy_first_specular, seed_weighted, mirror_cam, mirror_light, scratch, camera, splat,
+                    seed_weight):
+    """One pixel sample into ``camera[kind]`` and ``splat[kind]``; returns ``(rays, dropped)``.
+
+    The seed weight (its sums, densities and class) is computed only when ``seed_weighted``.
+    """
     mats, max_depth = scene.materials, scene.max_depth
     cap_cam = MAX_VERTICES if max_depth < 0 else min(MAX_VERTICES, max_depth + 1)
     cap_light = MAX_VERTICES if max_depth < 0 else min(MAX_VERTICES, max_depth)
@@ -170,7 +174,8 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
             if t == 1:
                 value, weight, r, c, traced = to_camera(scene, light, s, cam, stack, ratios, ones, tag, param,
                                                          False)
-                end_density = _light_to_camera_density(mats, light, s, eye)
+                if seed_weighted:
+                    end_density = _light_to_camera_density(mats, light, s, eye)
             elif s == 0:
                 value, weight = hit_emitter(scene, cam, t, light, ratios, ones, tag, param)
             elif s == 1:
@@ -194,51 +199,60 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
                 lambertian = vec.mul(estimate, share)
                 glossy = vec.sub(estimate, lambertian)
                 estimate = lambertian
+            if t == 1:
+                _add(splat, kind, r, c, estimate, 1.0)
+                if glossy_first_specular:
+                    _add(splat, SPECULAR, r, c, glossy, 1.0)
+            else:
+                _add(camera, kind, row, col, estimate, 1.0)
+                if glossy_first_specular:
+                    _add(camera, SPECULAR, row, col, glossy, 1.0)
+            if not seed_weighted:
+                continue
             whole = vec.add(estimate, glossy)
             density = walk_density(cam, t - 2) * end_density * walk_density(light, s - 2)
             m = rgb_mean(whole)
             s_bdpt = m * m * density
             s_bundles = s_bdpt * density * _TWO_PI ** (depth - 1)
             if t == 1:
-                _add(splat, kind, r, c, estimate, 1.0)
-                _add(splat, SPECULAR, r, c, glossy, 1.0)
                 w = _seed_weight(s_bdpt, s_bundles, n_bdpt_image[r, c], n_bundles, scratch)
                 _add(splat, SEED, r, c, whole, w)
             else:
-                _add(camera, kind, row, col, estimate, 1.0)
-                _add(camera, SPECULAR, row, col, glossy, 1.0)
                 sample = vec.add(sample, whole)
                 sum_bdpt += s_bdpt
                 sum_bundles += s_bundles
-    w = _seed_weight(sum_bdpt, sum_bundles, n_bdpt_image[row, col], n_bundles, scratch)
-    _add(camera, SEED, row, col, sample, w)
-    mean = rgb_mean(sample)
-    seed_weight[row, col, 0] += w * mean
-    seed_weight[row, col, 1] += mean
+    if seed_weighted:
+        w = _seed_weight(sum_bdpt, sum_bundles, n_bdpt_image[row, col], n_bundles, scratch)
+        _add(camera, SEED, row, col, sample, w)
+        mean = rgb_mean(sample)
+        seed_weight[row, col, 0] += w * mean
+        seed_weight[row, col, 1] += mean
     return rays, dropped
 
 
 @jit
 def combined_pass(scene, seed, start, count, bounds, tag, param, n_bdpt_image, n_bundles, glossy_first_specular,
-                  camera, block_splats, seed_weight, bad, rays):
+                  seed_weighted, camera, block_splats, seed_weight, bad, rays):
     """Add samples ``start[p] .. start[p] + count[p] - 1`` of every pixel ``p`` (flat row-major index).
 
     Block ``b`` holds the pixels ``bounds[b] .. bounds[b + 1] - 1``. ``camera`` is [KINDS, H,
     W, 3], ``block_splats`` [B, KINDS, H, W, 3], ``seed_weight`` [H, W, 2]; ``n_bdpt_image``
     [H, W] and ``n_bundles`` are the seed weights' ``N_1`` per pixel and ``N_2``;
     ``glossy_first_specular`` puts the paths first reflected by a non-Lambertian surface in the
-    specular class (the module's docstring). ``bad`` /
+    specular class (the module's docstring); ``seed_weighted`` computes the seed class and
+    weights (the prefix weights need neither: their cost was a fifth of a sample). ``bad`` /
     ``rays`` count per pixel.
     """
     _combined_pass_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
                             scene.max_depth, scene.rr_depth, seed, start, count, bounds, tag, param, n_bdpt_image,
-                            n_bundles, glossy_first_specular, camera, block_splats, seed_weight, bad, rays)
+                            n_bundles, glossy_first_specular, seed_weighted, camera, block_splats, seed_weight, bad,
+                            rays)
 
 
 @parallel_jit
 def _combined_pass_parallel(mesh, materials, emitters, bvh, lights, camera_data, max_depth, rr_depth, seed, start,
-                            count, bounds, tag, param, n_bdpt_image, n_bundles, glossy_first_specular, camera,
-                            block_splats, seed_weight, bad, rays):
+                            count, bounds, tag, param, n_bdpt_image, n_bundles, glossy_first_specular, seed_weighted,
+                            camera, block_splats, seed_weight, bad, rays):
     width = camera_data.width
     n_blocks = block_splats.shape[0]
     for b in prange(n_blocks):
@@ -254,8 +268,8 @@ def _combined_pass_parallel(mesh, materials, emitters, bvh, lights, camera_data,
             for s in range(start[pixel], start[pixel] + count[pixel]):
                 key = sample_key(seed, pixel, s)
                 traced, dropped = combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag,
-                                                  param, n_bdpt_image, n_bundles, glossy_first_specular, mirror_cam,
-                                                  mirror_light, scratch,
-                                                  camera, splat, seed_weight)
+                                                  param, n_bdpt_image, n_bundles, glossy_first_specular,
+                                                  seed_weighted, mirror_cam, mirror_light, scratch, camera, splat,
+                                                  seed_weight)
                 rays[pixel] += traced
                 bad[pixel] += dropped

@@ -205,11 +205,17 @@ def test_weighted_parts_add_up_and_weights_are_shares(mixed):
 
 
 def test_seed_weights_with_no_ray_bundles_give_bdpt_everything(mixed):
-    images = BDPTImages(mixed)
+    images = BDPTImages(mixed, seed_weighted=True)
     images.add(1, np.full(36, 2, dtype=np.int64), seed_counts=np.full(36, 2.0), bundle_count=0.0)
     np.testing.assert_allclose(images.image(SEED),
                                sum(images.image(kind) for kind in (SMOOTH, DIRECT, SPECULAR, EMISSION)), rtol=1e-12)
     np.testing.assert_allclose(images.seed_weight_image(), 1.0)
+    # without the seed weights the classes are the same, sample for sample, and the seed class stays empty
+    plain = BDPTImages(mixed)
+    plain.add(1, np.full(36, 2, dtype=np.int64))
+    for kind in (SMOOTH, DIRECT, SPECULAR, EMISSION):
+        np.testing.assert_array_equal(plain.image(kind), images.image(kind))
+    assert np.all(plain.image(SEED) == 0.0) and np.all(plain.seed_weight == 0.0)
 
 
 def test_guards_of_the_weights():
