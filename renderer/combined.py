@@ -62,6 +62,7 @@ from renderer.scene.model import BLEND, CONDUCTOR, DIFFUSE
 
 WEIGHTINGS = ("prefix", "seed")
 FIRST_SHOT_START = 32  # first-shot pairs per pixel at the eye before the plan, with a budget
+FIRST_SHOT_MOST = 512  # ... and the most the plan refines a pixel to
 GLOSSY_FIRST = ("bundles", "bdpt")  # who renders the light first reflected by a glossy lobe
 OBJECTIVES = ("relative", "absolute")
 SPLAT_BLOCKS = 8
@@ -331,7 +332,7 @@ class Plan:
     predicted_variance: float  # objective per round's budget
     precision_bdpt: np.ndarray  # a_p = 1 / var_b, guarded, [H, W]
     precision_bundles: np.ndarray  # b_p = 1 / var_r, guarded, [H, W]
-    refined: np.ndarray | None = None  # [H, W] pixels whose first shot at the eye was refined (None: none tried)
+    first_shot_pairs: np.ndarray | None = None  # [H, W] the first shot's pairs per pixel at the eye after refining
     refine_seconds: float = 0.0
 
 
@@ -385,7 +386,8 @@ class CombinedRenderer:
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,
                  first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None, chains: int = 1,
-                 glossy_first: str | None = None, first_shot_start: int = FIRST_SHOT_START):
+                 glossy_first: str | None = None, first_shot_start: int = FIRST_SHOT_START,
+                 first_shot_most: int = FIRST_SHOT_MOST):
         if weights not in WEIGHTINGS:
             raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
         if glossy_first is None:  # BDPT takes them wherever the weighting lets it (docs/combined.md)
@@ -438,13 +440,15 @@ class CombinedRenderer:
         # against 0.0017 and 0.0067, third session). The main run's ``chains`` branch from it
         # (:meth:`renderer.raybundle.RayBundleIteration.branch`), without a burn-in of their own.
         self.main_chains = int(chains)
-        for name, value in (("first_shot_eye", first_shot_eye), ("first_shot_start", first_shot_start)):
+        for name, value in (("first_shot_eye", first_shot_eye), ("first_shot_start", first_shot_start),
+                            ("first_shot_most", first_shot_most)):
             if isinstance(value, bool) or int(value) != value or value < 1:
                 raise ValueError(f"combined: {name} must be a positive integer (sample pairs per pixel), got {value!r}")
         # with a budget and the prefix weights the chain starts with first_shot_start pairs and
-        # refines where it pays (:meth:`_refine_first_shot`); else it has them all from the start
-        self.first_shot_eye = int(first_shot_eye)
-        staged = budget is not None and weights == "prefix" and first_shot_start < first_shot_eye
+        # refines up to first_shot_most where it pays (:meth:`_refine_first_shot`); else it has
+        # first_shot_eye from the start
+        self.first_shot_eye, self.first_shot_most = int(first_shot_eye), int(first_shot_most)
+        staged = budget is not None and weights == "prefix" and first_shot_start < first_shot_most
         self.first_shot_start = int(first_shot_start) if staged else None
         self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in,
                                    first_shot_eye=self.first_shot_start or self.first_shot_eye,
@@ -706,23 +710,25 @@ class CombinedRenderer:
         self.planned = Plan(found.sampler_counts.reshape(a.shape), found.iterations, found.variance, a, b)
         if self.first_shot_start is not None:
             started = time.perf_counter()
-            self.planned.refined = self._refine_first_shot(round_budget, importance)
+            self.planned.first_shot_pairs = self._refine_first_shot(round_budget, importance)
             self.planned.refine_seconds = time.perf_counter() - started
         return self.planned
 
     def _refine_first_shot(self, round_budget: float, importance: np.ndarray | None) -> np.ndarray:
-        """Take the first shot at the eye to ``first_shot_eye`` pairs where that pays, [H, W] mask of those pixels.
+        """Refine the first shot at the eye where that pays; returns the pairs per pixel [H, W].
 
-        The chain started with ``first_shot_start`` pairs per pixel. More pairs lower the first
-        shot's variance ``var_fs`` by its light-sample part times ``1 - start / first_shot_eye``
-        (the part measured as independent samples would have it, an upper bound); the image's
-        term of two segments, BDPT's direct class and the first shot at their inverse-variance
-        weights, then falls from ``1 / (P_2 + 1 / var_fs)`` to the same with the lower
-        ``var_fs`` (``P_2`` BDPT's precision at the plan's final counts). The time the pairs
-        take the main run costs it what a second of its rounds
-        lowers the plan's objective at the time left (:meth:`_objective`; less than ``V / T``
-        where the ray bundles' floors, which no time lowers, hold much of it). A pixel is
-        refined when the first exceeds the second at the seconds per pair the set-up measured. The choice rests on the pilot, the plan and ``var_fs``, which is pooled
+        The chain started with ``first_shot_start`` pairs per pixel; each level takes the pixels
+        refined at the one before (at first, all) to 4 times their pairs, at most
+        ``first_shot_most``, where it pays. Going from ``d`` to ``k`` pairs lowers the first
+        shot's variance ``var_fs`` by its light-sample part times ``1 - d / k`` (the part
+        measured as independent samples would have it, an upper bound); the image's term of two
+        segments, BDPT's direct class and the first shot at their inverse-variance weights, then
+        falls from ``1 / (P_2 + 1 / var_fs)`` to the same with the lower ``var_fs`` (``P_2``
+        BDPT's precision at the plan's final counts). The time the pairs take the main run
+        costs it what a second of its rounds lowers the plan's objective at the time left
+        (:meth:`_objective`; less than ``V / T`` where the ray bundles' floors, which no time
+        lowers, hold much of it). A pixel is refined when the first exceeds the second at the
+        seconds per pair the set-up measured. The choice rests on the pilot, the plan and ``var_fs``, which is pooled
         over the *other* pixels, so it does not depend on the pixel's own first shot, whose
         expectation it therefore leaves alone. A refined pixel's ``var_fs`` is the same prediction,
         not measured again: the weights of a pixel would then depend, through its neighbours'
@@ -731,31 +737,36 @@ class CombinedRenderer:
         chain, pilot, plan = self.bundles, self.pilot, self.planned
         left = self.budget - (time.perf_counter() - self._started)
         shape = (self.height, self.width)
-        start_pairs = self.first_shot_start
+        pairs = np.full(shape, self.first_shot_start)
         if left <= 0 or chain.first_shot_seconds <= 0:  # no time left, or no first shot at the eye
-            refined = np.zeros(shape, dtype=bool)
-        else:
-            rounds = left / round_budget
-            counts = plan.bdpt_rate * rounds
-            direct = bdpt_precision(counts, precisions(pilot.var_direct), pilot.var_direct_splats, float(counts.mean()))
-            q = np.ones(shape) if importance is None else importance
-            saved = pilot.var_first_shot_light * (1.0 - start_pairs / self.first_shot_eye)
+            return pairs
+        rounds = left / round_budget
+        counts = plan.bdpt_rate * rounds
+        direct = bdpt_precision(counts, precisions(pilot.var_direct), pilot.var_direct_splats, float(counts.mean()))
+        q = np.ones(shape) if importance is None else importance
+        seconds_per_pair = chain.first_shot_seconds / (chain.first_shot_pairs.sum() * chain.eye_spp)
+        # what a second of the main run is worth: the objective's fall with 1% more rounds
+        # (not V / T: the floors do not fall with the time)
+        per_second = (self._objective(rounds, q) - self._objective(1.01 * rounds, q)) / (0.01 * left)
+        candidates = np.ones(shape, dtype=bool)
+        done = self.first_shot_start
+        while done < self.first_shot_most:  # levels of 4 times the pairs, each where it pays
+            more = min(4 * done, self.first_shot_most)
+            saved = pilot.var_first_shot_light * (1.0 - done / more)
             before = direct + precisions(pilot.var_first_shot)
             after = direct + precisions(pilot.var_first_shot - saved)
             gain = q * (1.0 / np.where(before > 0, before, np.inf) - 1.0 / np.where(after > 0, after, np.inf))
-            seconds_per_pair = chain.first_shot_seconds / (chain.first_shot_pairs.sum() * chain.eye_spp)
-            # what a second of the main run is worth: the objective's fall with 1% more rounds
-            # (not V / T: the floors do not fall with the time)
-            per_second = (self._objective(rounds, q) - self._objective(1.01 * rounds, q)) / (0.01 * left)
-            price = per_second * seconds_per_pair * (self.first_shot_eye - start_pairs)
-            refined = gain > price
-        chain.refine_first_shot(refined, self.first_shot_eye)
-        if refined.any():
+            refined = candidates & (gain > per_second * seconds_per_pair * (more - done))
+            if not refined.any():
+                break
+            chain.refine_first_shot(refined, more)
+            pairs[refined] = more
             pilot.var_first_shot = np.where(refined, pilot.var_first_shot - saved, pilot.var_first_shot)
-            pilot.var_first_shot_light = np.where(refined, pilot.var_first_shot_light - saved,
+            pilot.var_first_shot_light = np.where(refined, pilot.var_first_shot_light * done / more,
                                                   pilot.var_first_shot_light)
-            pilot.var_fixed = pilot.var_first_shot + pilot.var_bias
-        return refined
+            candidates, done = refined, more
+        pilot.var_fixed = pilot.var_first_shot + pilot.var_bias
+        return pairs
 
     def _objective(self, rounds: float, importance: np.ndarray) -> float:
         """The plan's objective (C.2) after ``rounds`` rounds of its rates, with BDPT's precision (C.1a)."""

@@ -389,7 +389,8 @@ def test_the_first_shot_at_the_eye_is_refined_where_the_time_left_pays_for_it(mi
     lose is refined (here all); when no time is left, none. Without a budget, or with the seed
     weights, every pixel has ``first_shot_eye`` pairs from the start.
     """
-    options = dict(SMALL, eye_spp=2, first_shot_eye=16, first_shot_start=4, cost_bdpt=1e-5, cost_iteration=1e-4)
+    options = dict(SMALL, eye_spp=2, first_shot_eye=16, first_shot_start=4, first_shot_most=16, cost_bdpt=1e-5,
+                   cost_iteration=1e-4)
     for free_time in (True, False):
         engine = CombinedRenderer(mixed, budget=0.5, **options)
         pilot = engine.run_pilot()
@@ -400,17 +401,24 @@ def test_the_first_shot_at_the_eye_is_refined_where_the_time_left_pays_for_it(mi
             engine._objective = lambda rounds, importance: 1.0  # a flat objective: a second buys nothing
         else:
             engine.budget = 1e-9  # no time left
-        refined = engine.plan().refined
-        pairs = engine.bundles.first_shot_pairs.reshape(refined.shape)
-        np.testing.assert_array_equal(pairs, np.where(refined, 8, 2))
+        planned = engine.plan().first_shot_pairs
+        refined = planned > 4
+        np.testing.assert_array_equal(engine.bundles.first_shot_pairs.reshape(refined.shape), planned // 2)
+        np.testing.assert_array_equal(planned, np.where(refined, 16, 4))
         assert refined.all() if free_time else not refined.any()
         # a refined pixel's variance is predicted from what was measured before (its light part at 4 / 16)
         np.testing.assert_array_less(pilot.var_first_shot[refined], before[refined])
         np.testing.assert_array_equal(pilot.var_first_shot[~refined], before[~refined])
+    # levels of 4 times the pairs, up to first_shot_most: 4, 16, 64
+    engine = CombinedRenderer(mixed, budget=0.5, **{**options, "first_shot_most": 64})
+    engine.run_pilot()
+    engine._objective = lambda rounds, importance: 1.0
+    np.testing.assert_array_equal(engine.plan().first_shot_pairs, 64)
+    assert np.all(engine.bundles.first_shot_pairs == 32)
     for extra in (dict(), dict(budget=0.5, weights="seed")):
         engine = CombinedRenderer(mixed, **{**options, **extra})
         engine.run_pilot()
-        assert np.all(engine.bundles.first_shot_pairs == 8) and engine.plan().refined is None
+        assert np.all(engine.bundles.first_shot_pairs == 8) and engine.plan().first_shot_pairs is None
 
 
 def test_the_main_runs_chains_branch_from_the_pilots_one(diffuse_furnace):
