@@ -366,7 +366,10 @@ class CombinedRenderer:
     from rare directions, which a short pilot misses: docs/combined.md, Limits),
     ``reuse_pilot`` (True: half of the pilot's BDPT batches enter the final image at the share
     of :meth:`pilot_share_of`, the other half measures), and the ray-bundle options ``patches``,
-    ``lines``, ``eye_spp``, ``eye_per_iteration``, ``burn_in``, ``first_shot_eye`` (first-shot sample pairs per pixel)
+    ``lines``, ``eye_spp``, ``eye_per_iteration``, ``burn_in``, ``first_shot_eye`` (first-shot sample pairs per pixel;
+    with a budget and the prefix weights the chain starts with ``first_shot_start``, 32, and
+    the plan refines pixels by levels of 4 times up to ``first_shot_most``, 512, where it pays:
+    :meth:`_refine_first_shot`)
     and ``chains`` (of the main run; the pilot runs one, which branches into them: see the
     comment at ``bundle_options``), with the ray-bundle technique's defaults otherwise;
     ``glossy_first`` ("bdpt" with the prefix weights, "bundles" with the seed's, which weigh
