@@ -40,7 +40,7 @@ import numpy as np
 from misseries.allocation.pixels import PixelVarianceModel, solve_pixels
 from renderer.combined import BDPTImages, CombinedRenderer, box_filter
 from renderer.compare import RELMSE_EPSILON, relmse
-from renderer.kernels.combined import EMISSION, SMOOTH, SPECULAR
+from renderer.kernels.combined import DIRECT, EMISSION, SMOOTH, SPECULAR
 from renderer.kernels.data import prepare_scene
 from renderer.raybundle import RayBundleIteration
 from renderer.scene import builtin
@@ -64,13 +64,14 @@ def measure_bdpt(kernel_scene, reference, seconds: float, radius: int) -> dict:
         images.counts[:] = n  # image n takes sample index n of every pixel
         images.add(7, np.ones(height * width, dtype=np.int64))
         images.counts[:] = 1
-        smooth, specular = images.image(SMOOTH), images.image(SPECULAR)
+        # the plan's smooth class: the paths of two segments and the longer smooth ones together
+        smooth, specular = images.image(SMOOTH) + images.image(DIRECT), images.image(SPECULAR)
         sums["S"] += smooth
         sums["D"] += specular
         sums["E"] += images.image(EMISSION)
         sums["SS"] += smooth * smooth
         sums["TT"] += (smooth + specular) ** 2
-        splats = images.splat_image(SMOOTH)
+        splats = images.splat_image(SMOOTH) + images.splat_image(DIRECT)
         sums["P"] += splats
         sums["PP"] += splats * splats
         n += 1
