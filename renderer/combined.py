@@ -6,8 +6,8 @@ The seed's section 7, in four steps:
    independent BDPT images on every ``pilot_stride``-th row and column, and the first
    iterations of the ray-bundle chain, with batch means. They give per pixel the per-sample
    variances of BDPT's smooth and direct classes ``var_b`` (together for the plan, apart for
-   the weights) and of what its specular class adds ``var_d``, the per-iteration variance ``var_r`` of the ray bundles (iterations are
-   correlated: ``var_r = M x`` the batch-mean variance of the mean), and the costs ``c_b``
+   the weights) and of what its specular class adds ``var_d``, the per-iteration variance
+   ``var_r`` of the ray bundles (iterations are correlated: ``var_r = M x`` the batch-mean variance of the mean), and the costs ``c_b``
    (seconds per BDPT pixel sample) and ``c_r`` (seconds per iteration). The chain is built
    once (set-up timed apart) and goes on as the main run's chain.
 2. **Allocation**: per *round* (the cost of one BDPT sample per pixel) the real counts
@@ -558,11 +558,10 @@ class CombinedRenderer:
                                                          for v in (smooth_splats, direct_splats, specular_splats))
         light_paths = float(mask.mean())
         # the plan sees the smooth and direct classes as one (step 2); the weights take them apart
-        var_bdpt, var_splats = self._class_variance(smooth + direct, smooth_splats + direct_splats, mask, light_paths)
-        var_smooth, var_smooth_splats = self._class_variance(smooth, smooth_splats, mask, light_paths)
-        var_direct, var_direct_splats = self._class_variance(direct, direct_splats, mask, light_paths)
-        per_sample_smooth = one_sample_variance((smooth + direct).mean(axis=3), (smooth_splats + direct_splats).mean(axis=3),
-                                                light_paths)
+        var_bdpt, var_splats, per_sample_smooth = self._class_variance(smooth + direct, smooth_splats + direct_splats,
+                                                                       mask, light_paths)
+        var_smooth, var_smooth_splats, _ = self._class_variance(smooth, smooth_splats, mask, light_paths)
+        var_direct, var_direct_splats, _ = self._class_variance(direct, direct_splats, mask, light_paths)
         per_sample_all = one_sample_variance((smooth + direct + specular).mean(axis=3),
                                              (smooth_splats + direct_splats + specular_splats).mean(axis=3), light_paths)
         var_specular = np.maximum(masked_pool(per_sample_all, mask, self.pool_specular)
@@ -607,16 +606,17 @@ class CombinedRenderer:
         return self.pilot
 
     def _class_variance(self, batches: np.ndarray, splats: np.ndarray, mask: np.ndarray,
-                        light_paths: float) -> tuple[np.ndarray, np.ndarray]:
-        """Per-sample variance of a BDPT class and its light-tracing part, pooled over ``pool_bdpt``, [H, W] each.
+                        light_paths: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per-sample variance of a BDPT class and its light-tracing part, pooled over ``pool_bdpt``, [H, W] each,
+        and the per-sample variance before pooling.
 
-        Both are an image's of one sample at every pixel (:func:`one_sample_variance`); the
+        All are an image's of one sample at every pixel (:func:`one_sample_variance`); the
         splats' part is at most the whole.
         """
         per_sample = one_sample_variance(batches.mean(axis=3), splats.mean(axis=3), light_paths)
         variance = masked_pool(per_sample, mask, self.pool_bdpt)
         splat_part = masked_pool(light_paths * splats.mean(axis=3).var(axis=0, ddof=1), mask, self.pool_bdpt)
-        return variance, np.minimum(splat_part, variance)
+        return variance, np.minimum(splat_part, variance), per_sample
 
     def _fixed_variance(self, chain: RayBundleIteration) -> np.ndarray:
         """Variance of the ray bundles' first shot at the eye, the part of each pixel no iteration changes, [H, W].
@@ -649,7 +649,8 @@ class CombinedRenderer:
 
     def _bundle_bias_squared(self, bundles: np.ndarray, bdpt_batches: np.ndarray, mask: np.ndarray,
                              bundles_variance: np.ndarray, bundle_batches: int) -> np.ndarray:
-        """Squared bias of the ray bundles' longer paths against BDPT's smooth class, pooled over ``pool_bundles`` pixels, [H, W].
+        """Squared bias of the ray bundles' longer paths against BDPT's smooth class, [H, W], pooled over
+        ``pool_bundles`` pixels.
 
         ``bundles`` is the chain's image less its emission and first shot at the eye: the
         paths of three or more segments, which BDPT's smooth class holds too. Ray bundles
@@ -731,9 +732,9 @@ class CombinedRenderer:
         costs it what a second of its rounds lowers the plan's objective at the time left
         (:meth:`_objective`; less than ``V / T`` where the ray bundles' floors, which no time
         lowers, hold much of it). A pixel is refined when the first exceeds the second at the
-        seconds per pair the set-up measured. The choice rests on the pilot, the plan and ``var_fs``, which is pooled
-        over the *other* pixels, so it does not depend on the pixel's own first shot, whose
-        expectation it therefore leaves alone. A refined pixel's ``var_fs`` is the same prediction,
+        seconds per pair the set-up measured. The choice rests on the pilot, the plan and
+        ``var_fs``, which is pooled over the *other* pixels, so it does not depend on the pixel's
+        own first shot, whose expectation it therefore leaves alone. A refined pixel's ``var_fs`` is the same prediction,
         not measured again: the weights of a pixel would then depend, through its neighbours'
         choices, on its own first shot.
         """
@@ -779,8 +780,8 @@ class CombinedRenderer:
         b, iterations = plan.precision_bundles, plan.iterations_rate * rounds
         total = own + iterations * b / (1.0 + pilot.var_fixed * b * iterations)
         shared = np.where(total > 0, 1.0 / np.where(total > 0, total, 1.0), 0.0)
-        specular = np.where((pilot.var_specular > 0) & (counts > 0), pilot.var_specular / np.where(counts > 0, counts, 1.0),
-                            0.0)
+        sampled = (pilot.var_specular > 0) & (counts > 0)
+        specular = np.where(sampled, pilot.var_specular / np.where(counts > 0, counts, 1.0), 0.0)
         return float(np.sum(importance * (shared + specular)))
 
     # -- 3. main run ----------------------------------------------------------------------
@@ -873,7 +874,8 @@ class CombinedRenderer:
             longer = bundles - emission - self.bundle_direct / iterations  # light reflected more than once
             bdpt_weighted = (self.bdpt.image(SPECULAR) + w[..., None] * self.bdpt.image(SMOOTH)
                              + weight_direct[..., None] * self.bdpt.image(DIRECT))
-            bundles_weighted = (1.0 - w[..., None]) * longer + (1.0 - weight_direct[..., None]) * self.bundles.direct_image()
+            bundles_weighted = ((1.0 - w[..., None]) * longer
+                                + (1.0 - weight_direct[..., None]) * self.bundles.direct_image())
             weight_bdpt, weight_bundles = w, 1.0 - w
         else:
             bdpt_weighted = self.bdpt.image(SEED)
@@ -912,7 +914,7 @@ class CombinedRenderer:
         return np.where(pilot.mask & np.isfinite(share), share, 0.0)
 
     def weights_bdpt(self) -> tuple[np.ndarray, np.ndarray]:
-        """BDPT's prefix weights per pixel at the counts done so far: of its smooth class and of its direct class, [H, W].
+        """BDPT's prefix weights per pixel at the counts done so far, [H, W]: of its smooth and of its direct class.
 
         The smooth class (three or more segments) is weighed against the ray bundles' longer
         paths, of precision ``M b / (1 + var_bias b M)``; the direct class (two segments)
