@@ -57,7 +57,7 @@ from renderer.compare import RELMSE_EPSILON
 from renderer.kernels.combined import DIRECT, EMISSION, KINDS, SEED, SMOOTH, SPECULAR, combined_pass
 from renderer.kernels.data import KernelScene
 from renderer.kernels.rng import mix64
-from renderer.raybundle import DEFAULT_EYE_SPP, DEFAULT_FIRST_SHOT_EYE, BatchMeans, RayBundleIteration
+from renderer.raybundle import DEFAULT_CHAINS, DEFAULT_EYE_SPP, DEFAULT_FIRST_SHOT_EYE, BatchMeans, RayBundleIteration
 from renderer.scene.model import BLEND, CONDUCTOR, DIFFUSE
 
 WEIGHTINGS = ("prefix", "seed")
@@ -370,8 +370,8 @@ class CombinedRenderer:
     with a budget and the prefix weights the chain starts with ``first_shot_start``, 32, and
     the plan refines pixels by levels of 4 times up to ``first_shot_most``, 512, where it pays:
     :meth:`_refine_first_shot`)
-    and ``chains`` (of the main run; the pilot runs one, which branches into them: see the
-    comment at ``bundle_options``), with the ray-bundle technique's defaults otherwise;
+    and ``chains`` (of the main run, 3 as for the ray-bundle technique; the pilot runs one, which
+    branches into them: see the comment at ``main_chains``), with the ray-bundle technique's defaults otherwise;
     ``glossy_first`` ("bdpt" with the prefix weights, "bundles" with the seed's, which weigh
     every path and so need the ray bundles to render them all): who renders the paths of three
     or more segments whose first reflection is by a glossy lobe (docs/combined.md, *Light
@@ -388,7 +388,7 @@ class CombinedRenderer:
                  cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,
-                 first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None, chains: int = 1,
+                 first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None, chains: int = DEFAULT_CHAINS,
                  glossy_first: str | None = None, first_shot_start: int = FIRST_SHOT_START,
                  first_shot_most: int = FIRST_SHOT_MOST):
         if weights not in WEIGHTINGS:
@@ -441,7 +441,10 @@ class CombinedRenderer:
         # variances' sample, and three chains would each get a third of them (measured at 30 s
         # with three from the start: relMSE 0.0020 on cornell-box and 0.0114 on cornell-glossy
         # against 0.0017 and 0.0067, third session). The main run's ``chains`` branch from it
-        # (:meth:`renderer.raybundle.RayBundleIteration.branch`), without a burn-in of their own.
+        # (:meth:`renderer.raybundle.RayBundleIteration.branch`), without a burn-in of their own;
+        # three by default (at 30 s, mean relMSE over 8 seeds on cornell-box 0.000411 against one
+        # chain's 0.000448, over 3 seeds on room 0.00526 against 0.00587, cornell-glossy even:
+        # docs/combined-history.md, sixteenth session).
         self.main_chains = int(chains)
         for name, value in (("first_shot_eye", first_shot_eye), ("first_shot_start", first_shot_start),
                             ("first_shot_most", first_shot_most)):
@@ -462,11 +465,14 @@ class CombinedRenderer:
         self.planned: Plan | None = None
         self.bdpt = BDPTImages(kernel_scene, bdpt_heuristic, glossy_to_bdpt, seed_weighted=weights == "seed")
         self.bundles: RayBundleIteration | None = None
-        self.bundle_total = np.zeros((self.height, self.width, 3))
-        self.bundle_direct = np.zeros_like(self.bundle_total)  # the first shot's part of bundle_total
-        self.bundle_weighted = np.zeros((self.height, self.width, 3))
-        self.bundle_weight = np.zeros((self.height, self.width))
-        self.bundle_iterations = 0
+        # the main run's ray-bundle image: with the prefix weights the chain's own running
+        # average (restarted after the pilot); the seed weights weigh each eye sample, so they
+        # keep the sums of the raw and weighted images and of the weights here
+        self.seed_total = np.zeros((self.height, self.width, 3))
+        self.seed_weighted = np.zeros((self.height, self.width, 3))
+        self.seed_weight = np.zeros((self.height, self.width))
+        self.seed_iterations = 0
+        self.bundle_bad = 0  # non-finite ray-bundle pixels of the main run, counted as 0
         self.rounds = 0
         self._dither = np.modf(np.arange(1, self.height * self.width + 1) * 0.6180339887498949)[0].reshape(
             self.height, self.width)
@@ -595,6 +601,7 @@ class CombinedRenderer:
             chain.step()
         if self.main_chains > 1:
             chain.branch(self.main_chains)
+        chain.restart_average()  # the main run's image starts here
         cost_bdpt, cost_iteration = self.given_costs
         var_first_shot_light = np.minimum(self._pooled_apart(chain.first_shot_light_variance()), var_first_shot)
         self.pilot = Pilot(var_bdpt, var_specular, var_bundles, var_first_shot + var_bias, var_first_shot,
@@ -819,23 +826,28 @@ class CombinedRenderer:
             self._iterate_bundles(iterations_target - self.bundle_iterations)
         self.main_seconds += time.perf_counter() - start
 
+    @property
+    def bundle_iterations(self) -> int:
+        """Ray-bundle iterations in the main run's image."""
+        if self.weights == "seed":
+            return self.seed_iterations
+        return 0 if self.bundles is None else self.bundles.iterations
+
     def _iterate_bundles(self, n: int) -> None:
         chain = self.bundles
+        if self.weights != "seed":  # into the chain's running average, in one pass a frame
+            self.bundle_bad += chain.iterate(n)
+            return
         for _ in range(n):
-            if self.weights == "seed":
-                radiance, w_eye, incoming_rw, incoming_rb = chain.step_terms()
-                weight = self._bundle_seed_weights(w_eye, incoming_rw, incoming_rb)
-                frame = self._per_pixel(np.where(np.isfinite(radiance), radiance, 0.0))
-                weighted = self._per_pixel(np.where(np.isfinite(radiance), radiance, 0.0) * weight[:, None])
-                self.bundle_weight += self._per_pixel(weight[:, None])[..., 0]
-            else:
-                self.bundle_direct += chain.direct_image(chain.next_block)
-                frame = chain.step()
-                frame = np.where(np.isfinite(frame), frame, 0.0)
-                weighted = frame
-            self.bundle_total += frame
-            self.bundle_weighted += weighted
-            self.bundle_iterations += 1
+            radiance, w_eye, incoming_rw, incoming_rb = chain.step_terms()
+            finite = np.isfinite(radiance).all(axis=1)
+            self.bundle_bad += int(np.count_nonzero(~finite))
+            radiance = np.where(finite[:, None], radiance, 0.0)
+            weight = self._bundle_seed_weights(w_eye, incoming_rw, incoming_rb)
+            self.seed_total += self._per_pixel(radiance)
+            self.seed_weighted += self._per_pixel(radiance * weight[:, None])
+            self.seed_weight += self._per_pixel(weight[:, None])[..., 0]
+            self.seed_iterations += 1
 
     def _per_pixel(self, values: np.ndarray) -> np.ndarray:
         spp = self.bundles.eye_spp
@@ -865,13 +877,13 @@ class CombinedRenderer:
         """
         bdpt = sum(self.bdpt.image(kind) for kind in (SMOOTH, DIRECT, SPECULAR, EMISSION))
         iterations = max(self.bundle_iterations, 1)
-        bundles = self.bundle_total / iterations
+        bundles = self.seed_total / iterations if self.weights == "seed" else self.bundles.image
         emission = np.zeros_like(bundles)
         weight_direct = None
         if self.weights == "prefix":
             w, weight_direct = self.weights_bdpt()
             emission = self._bundle_emission()
-            longer = bundles - emission - self.bundle_direct / iterations  # light reflected more than once
+            longer = bundles - emission - self.bundles.direct_part  # light reflected more than once
             bdpt_weighted = (self.bdpt.image(SPECULAR) + w[..., None] * self.bdpt.image(SMOOTH)
                              + weight_direct[..., None] * self.bdpt.image(DIRECT))
             bundles_weighted = ((1.0 - w[..., None]) * longer
@@ -879,9 +891,9 @@ class CombinedRenderer:
             weight_bdpt, weight_bundles = w, 1.0 - w
         else:
             bdpt_weighted = self.bdpt.image(SEED)
-            bundles_weighted = self.bundle_weighted / iterations
+            bundles_weighted = self.seed_weighted / iterations
             weight_bdpt = self.bdpt.seed_weight_image()
-            weight_bundles = self.bundle_weight / iterations if self.bundle_iterations else np.zeros_like(weight_bdpt)
+            weight_bundles = self.seed_weight / iterations if self.bundle_iterations else np.zeros_like(weight_bdpt)
         beta = self.pilot_share_of()
         bdpt_weighted = beta[..., None] * self.pilot.reused_image + (1.0 - beta[..., None]) * bdpt_weighted
         bundles_weighted = (1.0 - beta[..., None]) * bundles_weighted + emission
@@ -988,8 +1000,8 @@ class CombinedRenderer:
 
     @property
     def bad_samples(self) -> int:
-        """Non-finite samples dropped (BDPT estimates)."""
-        return self.bdpt.bad_samples
+        """Non-finite samples counted as 0: BDPT estimates and ray-bundle pixels of the main run."""
+        return self.bdpt.bad_samples + self.bundle_bad
 
 
 @dataclass

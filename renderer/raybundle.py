@@ -629,6 +629,17 @@ class RayBundleIteration:
             self._transfer()
             self._advance()
 
+    def restart_average(self) -> None:
+        """Forget the running average (and its batch means); the chain's state goes on.
+
+        For a caller whose first iterations measured the chain (a pilot) and must not enter
+        the image that later iterations make.
+        """
+        self.total[...] = 0.0
+        self.direct_total[...] = 0.0
+        self.iterations = 0
+        self.batches = BatchMeans(self.total.shape, batch=self.batches.batch)
+
     def iterate(self, n: int = 1, film=None) -> int:
         """Run ``n`` iterations into the running average (burn-in first); returns non-finite pixels.
 

@@ -419,6 +419,24 @@ def test_the_first_shots_part_of_the_image_is_what_its_iterations_gathered(one_t
     np.testing.assert_allclose(whole_turns.direct_part, whole_turns.direct_image(), rtol=1e-12)
 
 
+def test_a_restarted_average_holds_the_later_iterations_only(one_thread):
+    """After ``restart_average`` the image, its first-shot part and batch means are those of the steps after it."""
+    kernel_scene = _glossy_room()
+    engine = RayBundleIteration(kernel_scene, patches=300, lines=8, eye_spp=4, burn_in=2, seed=6)
+    twin = RayBundleIteration(kernel_scene, patches=300, lines=8, eye_spp=4, burn_in=2, seed=6)
+    engine.iterate(5)
+    engine.restart_average()
+    twin.iterate(5)
+    frames, direct = [], []
+    for _ in range(6):
+        direct.append(twin.direct_image(twin.next_block))
+        frames.append(twin.step())
+    engine.iterate(6)
+    assert engine.iterations == 6 and engine.batches.n_batches == 6 // engine.batches.batch
+    np.testing.assert_allclose(engine.image, np.mean(frames, axis=0), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(engine.direct_part, np.mean(direct, axis=0), rtol=1e-12, atol=1e-14)
+
+
 def test_a_refined_first_shot_equals_one_of_as_many_pairs_at_once():
     """8 pairs refined to 32 on half the pixels: those are the 32-pair shot's, the others the 8-pair one's."""
     kernel_scene = _glossy_room()
