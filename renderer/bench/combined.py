@@ -12,16 +12,27 @@ independently, for ``--bias-seconds``: the cross term of the two errors estimate
 squared bias alone (``renderer.bench.raybundle.cross_relmse``): the seed weighting's bias,
 next to the prefix weighting's, which is the ray bundles' discretization floor.
 
+``--seeds N`` renders every technique (Mitsuba apart) N times per scene, on seeds ``--seed`` to
+``--seed + N - 1``, and compares the means of their relMSE: a single 30 s render's relMSE
+spreads by 20-30% between seeds on cornell-box (docs/combined-history.md, sixteenth session),
+which a ratio of one render each cannot tell from a change. Each scene's line then also gives
+the ratio's standard error (delta method, from the spread of each technique's relMSE over
+its seeds).
+
 Final line: ``combined_vs_best_single=<max over scenes of relMSE combined / min(relMSE bdpt,
 relMSE raybundle)>`` for the first weighting of ``--weights``, then per scene the ratios to
-BDPT, ray bundles, path and Mitsuba, and the seconds of the ray-bundle set-up and the pilot.
+BDPT, ray bundles, path and Mitsuba (and, with ``--seeds`` above 1, ``<scene>_vs_best_single_se``),
+and the seconds of the ray-bundle set-up and the pilot.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 DESCRIPTION = "combined renderer: equal-time relMSE vs BDPT, ray bundles, path and Mitsuba 3; seed-weight bias"
 SINGLES = ("path", "bdpt", "raybundle")
@@ -38,6 +49,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--lines", type=int, default=None,
                         help="ray-bundle lines per axis (default: the engine's, about one line per patch)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    parser.add_argument("--seeds", type=int, default=1, help="renders per technique and scene, on consecutive seeds "
+                        "from --seed; the figures are the means of their relMSE (default: %(default)s)")
     parser.add_argument("--no-mitsuba", action="store_true", help="do not run Mitsuba 3 even when installed")
     parser.add_argument("--bias", action="store_true", help="also estimate each weighting's bias from two renders")
     parser.add_argument("--bias-seconds", type=float, default=60.0, help="seconds of each bias render (default: %(default)s)")
@@ -61,6 +74,15 @@ def _render_combined(scene, seconds: float, seed: int, options: dict):
     from renderer.kernels.data import prepare_scene
 
     return render_combined(prepare_scene(scene)[0], seconds=seconds, seed=seed, **options)
+
+
+def _seed_note(args, seed: int) -> str:
+    return f" (seed {seed})" if args.seeds > 1 else ""
+
+
+def _relative_error(values: list[float]) -> float:
+    """Standard error of the mean of ``values`` over the mean."""
+    return float(np.std(values, ddof=1) / math.sqrt(len(values)) / np.mean(values))
 
 
 def _time_split(result) -> str:
@@ -94,37 +116,42 @@ def run(args) -> dict:
             raise ValueError(f"bench combined: --weights takes prefix and seed, got {weights!r}")
     if not weightings:
         raise ValueError("bench combined: --weights names no weighting")
+    if args.seeds < 1:
+        raise ValueError(f"bench combined: --seeds must be a positive integer, got {args.seeds}")
     if args.binning < 1:
         raise ValueError(f"bench combined: --binning must be a positive integer, got {args.binning}")
     print(f"# NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'default')}, cpus={os.cpu_count()}, "
           f"{args.seconds:g} s per technique and scene; ray bundles {args.patches} patches, "
-          f"{'default' if args.lines is None else f'{args.lines}^2'} lines",
+          f"{'default' if args.lines is None else f'{args.lines}^2'} lines; seeds {args.seed}..{args.seed + args.seeds - 1}",
           flush=True)
     mitsuba = None if args.no_mitsuba or args.binning > 1 else _choose_variant("auto")
     bundle_options = {"patches": args.patches, "lines": args.lines}
-    table: dict[tuple[str, str], float] = {}
+    runs: dict[tuple[str, str], list[float]] = {}  # relMSE of each seed's render
     figures: dict = {}
+    seeds = range(args.seed, args.seed + args.seeds)
     with tempfile.TemporaryDirectory() as scratch:
         for name in names:
             scene, ref = downsampled(builtin.load_builtin(name), builtin.reference(name), args.binning)
-            for technique in SINGLES:
-                result = _render(scene, technique, args.seconds, args.seed, bundle_options if technique == "raybundle" else {})
-                table[name, technique] = relmse(result.image, ref)
-                print(f"{name:15s} {technique:16s} {result.spp:5d} spp/iterations in {result.seconds:6.1f} s: "
-                      f"relMSE {table[name, technique]:.4g}", flush=True)
-            for weights in weightings:
-                label = f"combined-{weights}"
-                result = _render_combined(scene, args.seconds, args.seed, _combined_options(args, weights, args.seconds))
-                table[name, label] = relmse(result.image, ref)
-                if weights == weightings[0]:
-                    figures[f"{name.replace('-', '_')}_setup_seconds"] = result.setup_seconds
-                    figures[f"{name.replace('-', '_')}_pilot_seconds"] = result.pilot.seconds
-                print(f"{name:15s} {label:16s} in {result.seconds:6.1f} s: relMSE {table[name, label]:.4g}; "
-                      f"{_time_split(result)}", flush=True)
+            for seed in seeds:
+                for technique in SINGLES:
+                    result = _render(scene, technique, args.seconds, seed, bundle_options if technique == "raybundle" else {})
+                    runs.setdefault((name, technique), []).append(relmse(result.image, ref))
+                    print(f"{name:15s} {technique:16s} {result.spp:5d} spp/iterations in {result.seconds:6.1f} s: "
+                          f"relMSE {runs[name, technique][-1]:.4g}{_seed_note(args, seed)}", flush=True)
+                for weights in weightings:
+                    label = f"combined-{weights}"
+                    result = _render_combined(scene, args.seconds, seed, _combined_options(args, weights, args.seconds))
+                    runs.setdefault((name, label), []).append(relmse(result.image, ref))
+                    if weights == weightings[0]:
+                        for part, seconds in (("setup", result.setup_seconds), ("pilot", result.pilot.seconds)):
+                            key = f"{name.replace('-', '_')}_{part}_seconds"
+                            figures[key] = figures.get(key, 0.0) + seconds / args.seeds
+                    print(f"{name:15s} {label:16s} in {result.seconds:6.1f} s: relMSE {runs[name, label][-1]:.4g}; "
+                          f"{_time_split(result)}{_seed_note(args, seed)}", flush=True)
             if mitsuba is not None:
                 row = measure_mitsuba(name, builtin.scene_path(name), args.seconds, mitsuba, Path(scratch))
                 if "mitsuba_relmse" in row:
-                    table[name, "mitsuba"] = row["mitsuba_relmse"]
+                    runs[name, "mitsuba"] = [row["mitsuba_relmse"]]
                     print(f"{name:15s} {'mitsuba-path':16s} {row['mitsuba_spp']:5d} spp: relMSE "
                           f"{row['mitsuba_relmse']:.4g} ({row['mitsuba_variant']})", flush=True)
             if args.bias:
@@ -137,12 +164,19 @@ def run(args) -> dict:
     if mitsuba is None:
         print("# Mitsuba 3 not run: the combined_vs_mitsuba ratios are missing")
     setup_figures = {key: figures.pop(key) for key in list(figures) if key.endswith(("_setup_seconds", "_pilot_seconds"))}
+    table = {key: float(np.mean(values)) for key, values in runs.items()}
     head = f"combined-{weightings[0]}"
-    ratios = {name: table[name, head] / min(table[name, "bdpt"], table[name, "raybundle"]) for name in names}
+    best = {name: min(("bdpt", "raybundle"), key=lambda single: table[name, single]) for name in names}
+    ratios = {name: table[name, head] / table[name, best[name]] for name in names}
     result = {"combined_vs_best_single": max(ratios.values())}
     for name in names:
         scene_key = name.replace("-", "_")
         result[f"{scene_key}_vs_best_single"] = ratios[name]
+        if args.seeds > 1:
+            error = ratios[name] * math.hypot(_relative_error(runs[name, head]), _relative_error(runs[name, best[name]]))
+            result[f"{scene_key}_vs_best_single_se"] = error
+            print(f"# {name}: combined-{weightings[0]} / {best[name]} = {ratios[name]:.3f} +- {error:.3f} "
+                  f"(means over {args.seeds} seeds)", flush=True)
         for other in ("bdpt", "raybundle", "path", "mitsuba"):
             if (name, other) in table:
                 result[f"{scene_key}_vs_{other}"] = table[name, head] / table[name, other]

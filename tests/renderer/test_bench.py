@@ -131,3 +131,26 @@ def test_combined_part_runs_small_and_ends_with_its_final_line(capsys):
     assert values["combined_vs_best_single"] == pytest.approx(ratio, rel=1e-5)
     with pytest.raises(ValueError, match="--binning"):
         bench.run_part("combined", ["--binning", "0", "--no-mitsuba"])
+    with pytest.raises(ValueError, match="--seeds"):
+        bench.run_part("combined", ["--seeds", "0", "--no-mitsuba"])
+
+
+def test_combined_part_with_seeds_compares_the_means_of_their_relmse(capsys):
+    """``--seeds 2``: every technique renders twice, and the ratios are those of the mean relMSE."""
+    argv = ["--scenes", "cornell-box", "--binning", "8", "--seconds", "0.1", "--no-mitsuba", "--weights", "prefix",
+            "--patches", "100", "--lines", "16", "--seeds", "2", "--seed", "3"]
+    figures = bench.run_part("combined", argv)
+    out = capsys.readouterr().out.splitlines()
+    relmse = {}
+    for line in out:
+        if line.startswith("cornell-box"):
+            technique, value = line.split()[1], line.split("relMSE ")[1].split(";")[0].split(" ")[0]
+            relmse.setdefault(technique, []).append(float(value))
+            assert line.rstrip().endswith(("(seed 3)", "(seed 4)")), line
+    assert {key: len(values) for key, values in relmse.items()} == {
+        "path": 2, "bdpt": 2, "raybundle": 2, "combined-prefix": 2}
+    means = {key: np.mean(values) for key, values in relmse.items()}
+    assert figures["cornell_box_vs_bdpt"] == pytest.approx(means["combined-prefix"] / means["bdpt"], rel=1e-3)
+    assert figures["combined_vs_best_single"] == pytest.approx(
+        means["combined-prefix"] / min(means["bdpt"], means["raybundle"]), rel=1e-3)
+    assert figures["cornell_box_vs_best_single_se"] > 0
