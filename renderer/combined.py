@@ -437,14 +437,14 @@ class CombinedRenderer:
         self.reuse_pilot = bool(reuse_pilot)
         if isinstance(chains, bool) or chains not in (1, 2, 3):
             raise ValueError(f"combined: chains must be 1, 2 or 3, got {chains!r}")
-        # The pilot runs one chain: its few iterations are the chain's burn-in and its
-        # variances' sample, and three chains would each get a third of them (measured at 30 s
-        # with three from the start: relMSE 0.0020 on cornell-box and 0.0114 on cornell-glossy
-        # against 0.0017 and 0.0067, third session). The main run's ``chains`` branch from it
-        # (:meth:`renderer.raybundle.RayBundleIteration.branch`), without a burn-in of their own;
-        # three by default (at 30 s, mean relMSE over 8 seeds on cornell-box 0.000411 against one
-        # chain's 0.000448, over 3 seeds on room 0.00526 against 0.00587, cornell-glossy even:
-        # docs/combined-history.md, sixteenth session).
+        # The chain is built as one chain, burnt in as one (three from the start, each with a
+        # burn-in of its own, had relMSE 0.0020 on cornell-box and 0.0114 on cornell-glossy at
+        # 30 s against one chain's 0.0017 and 0.0067, third session), and branches into
+        # ``chains`` (:meth:`renderer.raybundle.RayBundleIteration.branch`, no burn-in of their
+        # own) before the pilot's batch means, so that they measure the chains the main run goes
+        # on with. Three by default (at 30 s, mean relMSE over 8 seeds on cornell-box 0.000411
+        # against one chain's 0.000448, over 3 seeds on room 0.00526 against 0.00587,
+        # cornell-glossy even: docs/combined-history.md, sixteenth session).
         self.main_chains = int(chains)
         for name, value in (("first_shot_eye", first_shot_eye), ("first_shot_start", first_shot_start),
                             ("first_shot_most", first_shot_most)):
@@ -578,6 +578,8 @@ class CombinedRenderer:
         chain = self.bundles
         started = time.perf_counter()
         chain.run_burn_in()
+        if self.main_chains > 1:  # the pilot measures the chains the main run goes on with
+            chain.branch(self.main_chains)
         iterations = iterations_cap
         first = chain.step()  # the pilot's first image, timed to size the pilot
         timed = time.perf_counter()
@@ -585,7 +587,10 @@ class CombinedRenderer:
             left = share - (timed - started)
             per_iteration = (timed - started) / chain.steps
             iterations = min(iterations_cap, max(16, int(left / per_iteration) + 1))
-        chain.batches = BatchMeans(chain.total.shape, batch=max(2, iterations // 8))
+        # whole turns of the chains, and batches of whole turns (their stratification is in a batch's mean)
+        turns = -(-iterations // chain.chains)
+        iterations = turns * chain.chains
+        chain.batches = BatchMeans(chain.total.shape, batch=chain.chains * max(1, round(turns / 8)))
         chain.batches.add(first)
         chain.iterate(iterations - 1)
         iteration_seconds = (time.perf_counter() - timed) / (iterations - 1)
@@ -599,8 +604,6 @@ class CombinedRenderer:
         gap = max(BUNDLE_GAP * chain.chains, self.bundle_options["burn_in"] * chain.chains - chain.steps)
         for _ in range(gap):
             chain.step()
-        if self.main_chains > 1:
-            chain.branch(self.main_chains)
         chain.restart_average()  # the main run's image starts here
         cost_bdpt, cost_iteration = self.given_costs
         var_first_shot_light = np.minimum(self._pooled_apart(chain.first_shot_light_variance()), var_first_shot)

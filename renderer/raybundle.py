@@ -563,9 +563,8 @@ class RayBundleIteration:
         unbiased with respect to the same limit, and their turns are stratified (*Orthogonal
         chains* in docs/raybundle.md) without a burn-in of their own. The step index jumps so
         that the next turn takes the remaining axes of the frame the one chain's next direction
-        came from, and later turns frames no step used before. The combined renderer measures
-        its pilot on one chain (each step then is what its variances describe) and branches
-        when its main run is to have more (``chains``).
+        came from, and later turns frames no step used before. The combined renderer burns in
+        one chain and branches it before its pilot's iterations.
         """
         if self.chains != 1:
             raise ValueError(f"branch: expected a single chain to branch, this iteration has {self.chains}")

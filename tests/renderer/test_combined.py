@@ -427,6 +427,25 @@ def test_the_main_runs_chains_branch_from_the_pilots_one(diffuse_furnace):
     assert engine.bundles.chains == 2
 
 
+@pytest.mark.parametrize("chains", [1, 3])
+def test_the_pilots_batch_means_are_whole_turns_of_the_main_runs_chains(diffuse_furnace, chains):
+    """The chain branches before the pilot's iterations, so its batch means measure the main run's chains."""
+    engine = CombinedRenderer(diffuse_furnace, chains=chains, **SMALL)
+    steps = []
+    branch = RayBundleIteration.branch
+
+    def recording_branch(chain, n):
+        steps.append(chain.steps)
+        branch(chain, n)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(RayBundleIteration, "branch", recording_branch)
+        engine.run_pilot()
+    chain = engine.bundles
+    assert chain.chains == chains and chain.batches.batch % chains == 0
+    assert steps == ([] if chains == 1 else [chain._burn_in_steps])  # right after the one chain's burn-in
+
+
 def test_bias_gate_holds_its_false_alarms_when_the_channels_share_their_noise():
     # Rendering noise is mostly the same in the three channels. The gate tests their mean, so
     # it stays at its 0.001 per pixel: 16,384 pixels hold about 650 clumps of 25 (5 x 5 pools),
