@@ -370,8 +370,9 @@ class CombinedRenderer:
     with a budget and the prefix weights the chain starts with ``first_shot_start``, 32, and
     the plan refines pixels by levels of 4 times up to ``first_shot_most``, 512, where it pays:
     :meth:`_refine_first_shot`)
-    and ``chains`` (of the main run, 3 as for the ray-bundle technique; the pilot runs one, which
-    branches into them: see the comment at ``main_chains``), with the ray-bundle technique's defaults otherwise;
+    and ``chains`` (3 as for the ray-bundle technique; the chain is burnt in as one and branches
+    into them before the pilot's iterations: see the comment at ``main_chains``), with the
+    ray-bundle technique's defaults otherwise;
     ``glossy_first`` ("bdpt" with the prefix weights, "bundles" with the seed's, which weigh
     every path and so need the ray bundles to render them all): who renders the paths of three
     or more segments whose first reflection is by a glossy lobe (docs/combined.md, *Light
@@ -388,7 +389,8 @@ class CombinedRenderer:
                  cost_bdpt: float | None = None,
                  cost_iteration: float | None = None, budget: float | None = None, pilot_share: float = 0.2,
                  pilot_stride: int = 2, bundle_floor: float = 0.0, reuse_pilot: bool = True,
-                 first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None, chains: int = DEFAULT_CHAINS,
+                 first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None,
+                 chains: int = DEFAULT_CHAINS,
                  glossy_first: str | None = None, first_shot_start: int = FIRST_SHOT_START,
                  first_shot_most: int = FIRST_SHOT_MOST):
         if weights not in WEIGHTINGS:
