@@ -9,8 +9,8 @@ are *measured* instead, per scene, at equal time:
   variance of the smooth class (what ray bundles also render), its splats' part (which
   falls with the mean count, eq. C.1a) and what the specular class adds
   (``var(S + D) - var(S)``), from the spread over the images;
-* ray bundles: one chain as the combined renderer builds it, for ``--seconds`` with its
-  set-up; the error of its image plus BDPT's specular mean against the reference (less
+* ray bundles: three chains, as the combined renderer's main run has them, for ``--seconds`` with their
+  set-up; the error of their image plus BDPT's specular mean against the reference (less
   that mean's known noise) at half time and at the end, fitted per pixel as
   ``F + V / M``: a *floor* ``F`` no iteration removes (patch discretization, the fixed
   first shot) and a variance ``V`` per iteration.
@@ -24,7 +24,7 @@ its pilot's estimates (and its pilot's time) cost.
 
 Last line: ``combined_bound_vs_best_single=<max over scenes of the bound / min(BDPT,
 ray bundles)>`` and the per-scene ratios; the singles are the BDPT image and the chain's own
-image (one chain, as in the combined renderer; the ``raybundle`` technique runs three), each
+image (three chains, as in the combined renderer and the ``raybundle`` technique), each
 after the full ``--seconds``.
 
     python examples/combined_bound.py [--seconds 30] [--scenes cornell-box,...] [--pilot-share 0.2]
@@ -88,9 +88,9 @@ def measure_bdpt(kernel_scene, reference, seconds: float, radius: int) -> dict:
 
 
 def measure_bundles(kernel_scene, reference, seconds: float, radius: int, specular, specular_noise) -> dict:
-    """One chain for ``seconds`` (set-up included); its error at half time and at the end, fitted as F + V / M."""
+    """Three chains for ``seconds`` (set-up included); the error at half time and at the end, fitted as F + V / M."""
     start = time.perf_counter()
-    chain = RayBundleIteration(kernel_scene, seed=11, patches=PATCHES, chains=1)
+    chain = RayBundleIteration(kernel_scene, seed=11, patches=PATCHES)
     setup = time.perf_counter() - start
     chain.run_burn_in()
     iterating = time.perf_counter()
