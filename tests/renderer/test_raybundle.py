@@ -22,7 +22,7 @@ from renderer.kernels.raybundle import (
     sobol_2,
     transfer_line,
 )
-from renderer.raybundle import GATHERS, RayBundleIteration, iteration_direction
+from renderer.raybundle import GATHERS, BatchMeans, RayBundleIteration, iteration_direction
 from renderer.scene.builtin import load_builtin, reference
 from renderer.scene.model import ROUGH_CONDUCTOR
 from tests.renderer.handmade import blend, diffuse, materials, rough
@@ -424,7 +424,8 @@ def test_a_restarted_average_holds_the_later_iterations_only(one_thread):
     kernel_scene = _glossy_room()
     engine = RayBundleIteration(kernel_scene, patches=300, lines=8, eye_spp=4, burn_in=2, seed=6)
     twin = RayBundleIteration(kernel_scene, patches=300, lines=8, eye_spp=4, burn_in=2, seed=6)
-    engine.iterate(5)
+    engine.batches = BatchMeans(engine.total.shape, batch=2)
+    engine.iterate(5)  # two batches closed, one image in the third
     engine.restart_average()
     twin.iterate(5)
     frames, direct = [], []
@@ -432,7 +433,7 @@ def test_a_restarted_average_holds_the_later_iterations_only(one_thread):
         direct.append(twin.direct_image(twin.next_block))
         frames.append(twin.step())
     engine.iterate(6)
-    assert engine.iterations == 6 and engine.batches.n_batches == 6 // engine.batches.batch
+    assert engine.iterations == 6 and engine.batches.n_batches == 3 and engine.batches.in_current == 0
     np.testing.assert_allclose(engine.image, np.mean(frames, axis=0), rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(engine.direct_part, np.mean(direct, axis=0), rtol=1e-12, atol=1e-14)
 
