@@ -465,6 +465,7 @@ class CombinedRenderer:
         self.height, self.width = cam.height, cam.width
         self.pilot: Pilot | None = None
         self.planned: Plan | None = None
+        self._plan_model: PixelVarianceModel | None = None  # the allocation's model of the plan (:meth:`_objective`)
         self.bdpt = BDPTImages(kernel_scene, bdpt_heuristic, glossy_to_bdpt, seed_weighted=weights == "seed")
         self.bundles: RayBundleIteration | None = None
         # the main run's ray-bundle image: with the prefix weights the chain's own running
@@ -718,7 +719,7 @@ class CombinedRenderer:
         round_budget = pilot.cost_bdpt * self.height * self.width
         # BDPT's splats fall with the mean count, not the pixel's own (C.1a): the model's global variance
         splats = np.minimum(pilot.var_splats, np.where(a > 0, 1.0 / np.where(a > 0, a, 1.0), 0.0))
-        model = PixelVarianceModel(a.ravel(), b.ravel(), q, specular, fixed, splats.ravel())
+        model = self._plan_model = PixelVarianceModel(a.ravel(), b.ravel(), q, specular, fixed, splats.ravel())
         if not model.covered.any():  # nothing to weigh: BDPT alone, at weight 1
             self.planned = Plan(np.ones(a.shape), 0.0, 0.0, a, b)
             return self.planned
@@ -763,7 +764,7 @@ class CombinedRenderer:
         seconds_per_pair = chain.first_shot_seconds / (chain.first_shot_pairs.sum() * chain.eye_spp)
         # what a second of the main run is worth: the objective's fall with 1% more rounds
         # (not V / T: the floors do not fall with the time)
-        per_second = (self._objective(rounds, q) - self._objective(1.01 * rounds, q)) / (0.01 * left)
+        per_second = (self._objective(rounds) - self._objective(1.01 * rounds)) / (0.01 * left)
         candidates = np.ones(shape, dtype=bool)
         done = self.first_shot_start
         while done < self.first_shot_most:  # levels of 4 times the pairs, each where it pays
@@ -784,17 +785,10 @@ class CombinedRenderer:
         pilot.var_fixed = pilot.var_first_shot + pilot.var_bias
         return pairs
 
-    def _objective(self, rounds: float, importance: np.ndarray) -> float:
-        """The plan's objective (C.2) after ``rounds`` rounds of its rates, with BDPT's precision (C.1a)."""
-        plan, pilot = self.planned, self.pilot
-        counts = plan.bdpt_rate * rounds
-        own = bdpt_precision(counts, plan.precision_bdpt, pilot.var_splats, float(counts.mean()))
-        b, iterations = plan.precision_bundles, plan.iterations_rate * rounds
-        total = own + iterations * b / (1.0 + pilot.var_fixed * b * iterations)
-        shared = np.where(total > 0, 1.0 / np.where(total > 0, total, 1.0), 0.0)
-        sampled = (pilot.var_specular > 0) & (counts > 0)
-        specular = np.where(sampled, pilot.var_specular / np.where(counts > 0, counts, 1.0), 0.0)
-        return float(np.sum(importance * (shared + specular)))
+    def _objective(self, rounds: float) -> float:
+        """The plan's objective (C.2) after ``rounds`` rounds of its rates: the allocation's own model's value."""
+        plan = self.planned
+        return self._plan_model.value(np.append(plan.bdpt_rate.ravel() * rounds, plan.iterations_rate * rounds))
 
     # -- 3. main run ----------------------------------------------------------------------
 
