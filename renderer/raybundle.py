@@ -48,6 +48,7 @@ from renderer.kernels.raybundle import (
     vertex_state,
 )
 from renderer.kernels import vec
+from renderer.kernels.camera import pixels_seeing
 from renderer.kernels.rng import uniform_array
 from renderer.patches import Patches, subdivide
 
@@ -389,7 +390,10 @@ class RayBundleIteration:
         if max_depth == 0:  # not even the emitters seen directly
             self.eye.emission[:] = 0.0
         elif self.emission_spp > 0:
-            emission_image(kernel_scene, self.emission_spp, np.uint64(self.seed), self.emission, self.emission_variance)
+            emitting = kernel_scene.mesh.emitter >= 0
+            corners = kernel_scene.mesh.positions[kernel_scene.mesh.triangles[emitting]]
+            emission_image(kernel_scene, self.emission_spp, np.uint64(self.seed), pixels_seeing(cam, corners),
+                           self.emission, self.emission_variance)
         self._frame = np.zeros((self.width * self.height, 3))
         self.total = np.zeros((self.height, self.width, 3))
         self.direct_total = np.zeros_like(self.total)  # the first shot's part of ``total`` (:attr:`direct_part`)

@@ -125,3 +125,30 @@ def camera_project(cam, p):
     col = min(int(x * cam.width), cam.width - 1)
     row = min(int(y * cam.height), cam.height - 1)
     return True, row, col, d, distance
+
+
+def pixels_seeing(cam: CameraData, corners: np.ndarray) -> np.ndarray:
+    """Flat (row-major) indices of the pixels whose primary rays may meet a triangle of ``corners`` [T, 3, 3].
+
+    A triangle wholly in front of the eye projects to the triangle of its projected corners,
+    so the pixels of their bounding box, widened by a pixel against rounding, hold all its
+    rays; a triangle with a corner on or behind the eye's plane may project anywhere and
+    takes the whole film. Used to trace only the pixels that can see an emitter.
+    """
+    width, height = cam.width, cam.height
+    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 3, 3)
+    origin, left, up, direction = cam.frame
+    to_corners = corners - origin
+    depth = to_corners @ direction
+    if np.any(depth <= 0.0):
+        return np.arange(width * height, dtype=np.int64)
+    a = (to_corners @ left) / depth
+    b = (to_corners @ up) / depth
+    cols = 0.5 * (1.0 - a / cam.tan_half_fov) * width
+    rows = 0.5 * (1.0 - b * cam.aspect / cam.tan_half_fov) * height
+    covered = np.zeros((height, width), dtype=bool)
+    for c0, c1, r0, r1 in zip(cols.min(axis=1), cols.max(axis=1), rows.min(axis=1), rows.max(axis=1)):
+        first_col, last_col = max(0, math.floor(c0) - 1), min(width, math.ceil(c1) + 1)
+        first_row, last_row = max(0, math.floor(r0) - 1), min(height, math.ceil(r1) + 1)
+        covered[first_row:last_row, first_col:last_col] = True
+    return np.flatnonzero(covered).astype(np.int64)

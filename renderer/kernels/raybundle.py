@@ -786,25 +786,27 @@ _EMISSION_SAMPLE = 1  # sample index of the emission image's per-pixel shift (th
 
 
 @jit
-def emission_image(scene, spp, seed, mean, variance):
+def emission_image(scene, spp, seed, pixels, mean, variance):
     """The emission seen directly, from ``spp`` camera samples per pixel: per pixel (row-major) the
-    mean and the variance of the mean, each [N, 3].
+    mean and the variance of the mean, each [N, 3], at the flat pixel indices ``pixels`` (the
+    others are left as they are: the caller passes those an emitter may be seen in).
 
     The samples are the first ``spp`` points of the eye samples' (0, 2)-sequence under a shift
     of their own, so the image is independent of the eye samples. The variance is that of
     independent samples: stratification with one sample per stratum can only lower it.
     """
     _emission_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
-                       scene.max_depth, scene.rr_depth, spp, seed, mean, variance)
+                       scene.max_depth, scene.rr_depth, spp, seed, pixels, mean, variance)
 
 
 @parallel_jit
-def _emission_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, spp, seed, mean,
+def _emission_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, spp, seed, pixels, mean,
                        variance):
-    n = camera.width * camera.height
+    n = pixels.shape[0]
     for block in prange(_n_blocks(n)):
         stack = new_stack()
-        for pixel in range(block * BLOCK, min(n, (block + 1) * BLOCK)):
+        for i in range(block * BLOCK, min(n, (block + 1) * BLOCK)):
+            pixel = pixels[i]
             key = sample_key(seed, pixel, _EMISSION_SAMPLE)
             total = (0.0, 0.0, 0.0)
             total_sq = (0.0, 0.0, 0.0)

@@ -64,6 +64,46 @@ def test_projection_inverts_ray_generation():
     assert not ok
 
 
+def _pixels_hit(cam_data, corners, grid=12):
+    """Flat indices of the pixels some ray of a ``grid x grid`` jitter lattice sends into the triangle (brute force)."""
+    jitter = (np.arange(grid) + 0.5) / grid
+    rows, cols, u, v = (x.ravel() for x in np.meshgrid(np.arange(cam_data.height), np.arange(cam_data.width),
+                                                       jitter, jitter, indexing="ij"))
+    rays = [C.generate_ray(cam_data, r, c, du, dv) for r, c, du, dv in zip(rows, cols, u, v)]
+    o, d = (np.array([ray[k] for ray in rays]) for k in (0, 1))
+    a, b, c = corners
+    e1, e2 = b - a, c - a  # Moller-Trumbore over every ray at once
+    h = np.cross(d, e2)
+    det = h @ e1
+    s = o - a
+    bu = np.sum(s * h, axis=1) / det
+    q = np.cross(s, e1)
+    bv = np.sum(d * q, axis=1) / det
+    hits = (bu >= 0) & (bv >= 0) & (bu + bv <= 1) & (q @ e2 / det > 0)
+    return set((rows[hits] * cam_data.width + cols[hits]).tolist())
+
+
+def test_the_pixels_seeing_a_triangle_hold_every_pixel_whose_rays_meet_it():
+    small = C.camera_data(lookat_camera((1.0, 2.0, 3.0), (-0.5, 0.3, -1.0), (0.1, 1.0, 0.2), 50.0, 16, 12))
+    rng = np.random.default_rng(4)
+    origin, _, _, direction = small.frame
+    found_some = 0
+    for _ in range(12):
+        centre = origin + direction * rng.uniform(1.0, 6.0) + rng.normal(scale=1.5, size=3)
+        corners = centre + rng.normal(scale=0.6, size=(3, 3))
+        seeing = set(C.pixels_seeing(small, corners[None]).tolist())
+        hit = _pixels_hit(small, corners)
+        assert hit <= seeing, f"pixels meeting the triangle but left out: {sorted(hit - seeing)}"
+        found_some += bool(hit)
+    assert found_some >= 4  # the triangles were in view
+    # a small triangle in the middle of the view: a few pixels, not the film
+    middle = origin + 3.0 * direction + 0.1 * rng.normal(size=(3, 3))
+    assert 0 < len(C.pixels_seeing(small, middle[None])) < small.width * small.height // 4
+    # a corner behind the eye: the projection is unbounded, so every pixel
+    behind = np.array([origin - direction, origin + 3 * direction + 0.5, origin + 3 * direction - 0.5])
+    assert len(C.pixels_seeing(small, behind[None])) == small.width * small.height
+
+
 @jit
 def _pdf_and_importance(cam, dirs):
     pdf = np.empty(dirs.shape[0])
