@@ -133,7 +133,9 @@ def pixels_seeing(cam: CameraData, corners: np.ndarray) -> np.ndarray:
     A triangle wholly in front of the eye projects to the triangle of its projected corners,
     so the pixels of their bounding box, widened by a pixel against rounding, hold all its
     rays; a triangle with a corner on or behind the eye's plane may project anywhere and
-    takes the whole film. Used to trace only the pixels that can see an emitter.
+    takes the whole film. Used to trace only the pixels that can see an emitter. The corners
+    are mapped as in :func:`_film_coordinates`, but in numpy and not clipped to the film (a
+    corner outside it still bounds the box).
     """
     width, height = cam.width, cam.height
     corners = np.asarray(corners, dtype=np.float64).reshape(-1, 3, 3)
