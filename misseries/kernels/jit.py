@@ -7,11 +7,24 @@ Kernels are :class:`TypeDispatcher` objects: numba's own dispatcher compiles a k
 from another kernel once per *constant* an argument takes (``f(x, 0)`` and ``f(x, 1)`` are two
 compilations, typed ``Literal[int](0)`` and ``Literal[int](1)``, besides the one for ``int64``),
 and compilation is most of a first run's time.
+
+numba checks a cached kernel only against its own file: a kernel that calls (and so holds the
+compiled code of) a function of another module would load, after that module changed, with
+the old callee inside, silently, or crash when the callee's arguments changed. So the cache
+of every kernel here is also keyed on the sources of the packages it can reach
+(:class:`ProjectCache`): this package, and the top-level package the kernel is defined in.
+An edit to any of their Python files recompiles the kernels on their next call.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import importlib
+from pathlib import Path
+
 from numba.core import types
+from numba.core.caching import FunctionCache
 from numba.core.registry import CPUDispatcher
 from numba.core.typing import templates
 
@@ -36,12 +49,35 @@ class TypeDispatcher(CPUDispatcher):
         return template, pysig, args, {}
 
 
+@functools.lru_cache(maxsize=None)
+def package_sources_hash(package: str) -> str:
+    """SHA-256 over the paths and contents of every ``.py`` file of ``package`` ('' if it has no folder)."""
+    try:
+        folders = [Path(folder) for folder in importlib.import_module(package).__path__]
+    except (ImportError, AttributeError):  # a plain module or a script: its own file's stamp covers it
+        return ""
+    digest = hashlib.sha256()
+    for folder in folders:
+        for path in sorted(folder.rglob("*.py")):
+            digest.update(str(path.relative_to(folder)).encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+class ProjectCache(FunctionCache):
+    """numba's on-disk cache of a kernel, keyed also on the sources of the packages it can call into."""
+
+    def _index_key(self, sig, codegen):
+        packages = sorted({__name__.partition(".")[0], self._py_func.__module__.partition(".")[0]})
+        return super()._index_key(sig, codegen) + tuple(package_sources_hash(name) for name in packages)
+
+
 def compile_kernel(function, cache: bool = True, **options) -> TypeDispatcher:
     """``function`` as a nopython kernel with ``options`` (numba's target options), like ``njit``."""
     options = {"nopython": True, "boundscheck": None, **options}
     kernel = TypeDispatcher(py_func=function, locals={}, targetoptions=options)
     if cache:
-        kernel.enable_caching()
+        kernel._cache = ProjectCache(function)  # what Dispatcher.enable_caching does, with our cache
     return kernel
 
 

@@ -1,4 +1,9 @@
-"""The kernels' dispatcher compiles one version per argument type, not per constant value."""
+"""The kernels' dispatcher: one version per argument type, not per constant value; caches that see their callees."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 from numba import njit, types
 
@@ -28,3 +33,35 @@ def test_numba_alone_compiles_once_per_constant():
     add, caller = _callers(njit)
     assert caller(2) == 2 + 3 + 4
     assert len(add.signatures) == 3
+
+
+_CALLEE = "from misseries.kernels.jit import jit\n\n\n@jit\ndef value():\n    return {}\n"
+_CALLER = ("from misseries.kernels.jit import jit\nfrom edited.callee import value\n\n\n"
+           "@jit\ndef twice():\n    return 2 * value()\n")
+
+
+def _run_caller(tmp_path):
+    """A fresh process calls the caller kernel (on-disk cache in ``tmp_path``); its result and cache log."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(Path(__file__).parents[2])]),
+           "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "NUMBA_DEBUG_CACHE": "1"}
+    done = subprocess.run([sys.executable, "-c", "from edited.caller import twice; print('result', twice())"],
+                          env=env, capture_output=True, text=True, check=True)
+    result = int(done.stdout.split("result")[-1])
+    return result, done.stdout
+
+
+def test_a_cached_kernel_is_recompiled_when_a_module_it_calls_changes(tmp_path):
+    """numba alone checks a cached kernel against its own file only: the caller, whose file did not
+    change, would load with the old callee compiled into it and return 2 instead of 6."""
+    package = tmp_path / "edited"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "caller.py").write_text(_CALLER)
+    (package / "callee.py").write_text(_CALLEE.format(1))
+    result, log = _run_caller(tmp_path)
+    assert result == 2
+    result, log = _run_caller(tmp_path)  # unchanged sources: the kernels come from the cache
+    assert result == 2 and "data loaded" in log and "data saved" not in log
+    (package / "callee.py").write_text(_CALLEE.format(3))
+    result, log = _run_caller(tmp_path)
+    assert result == 6
