@@ -10,7 +10,7 @@ and compilation is most of a first run's time.
 
 numba checks a cached kernel only against its own file: a kernel that calls (and so holds the
 compiled code of) a function of another module would load, after that module changed, with
-the old callee inside, silently, or crash when the callee's arguments changed. So the cache
+the old callee inside, silently (``tests/core/test_jit.py``). So the cache
 of every kernel here is also keyed on the sources of the packages it can reach
 (:class:`ProjectCache`): this package, and the top-level package the kernel is defined in.
 An edit to any of their Python files recompiles the kernels on their next call.
