@@ -46,8 +46,7 @@ def _run_caller(tmp_path):
            "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "NUMBA_DEBUG_CACHE": "1"}
     done = subprocess.run([sys.executable, "-c", "from edited.caller import twice; print('result', twice())"],
                           env=env, capture_output=True, text=True, check=True)
-    result = int(done.stdout.split("result")[-1])
-    return result, done.stdout
+    return int(done.stdout.split("result")[-1]), done.stdout
 
 
 def test_a_cached_kernel_is_recompiled_when_a_module_it_calls_changes(tmp_path):
@@ -58,10 +57,8 @@ def test_a_cached_kernel_is_recompiled_when_a_module_it_calls_changes(tmp_path):
     (package / "__init__.py").write_text("")
     (package / "caller.py").write_text(_CALLER)
     (package / "callee.py").write_text(_CALLEE.format(1))
-    result, log = _run_caller(tmp_path)
-    assert result == 2
+    assert _run_caller(tmp_path)[0] == 2
     result, log = _run_caller(tmp_path)  # unchanged sources: the kernels come from the cache
     assert result == 2 and "data loaded" in log and "data saved" not in log
     (package / "callee.py").write_text(_CALLEE.format(3))
-    result, log = _run_caller(tmp_path)
-    assert result == 6
+    assert _run_caller(tmp_path)[0] == 6
