@@ -12,8 +12,9 @@ numba checks a cached kernel only against its own file: a kernel that calls (and
 compiled code of) a function of another module would load, after that module changed, with
 the old callee inside, silently (``tests/core/test_jit.py``). So the cache
 of every kernel here is also keyed on the sources of the packages it can reach
-(:class:`ProjectCache`): this package, and the top-level package the kernel is defined in.
-An edit to any of their Python files recompiles the kernels on their next call.
+(:class:`ProjectCache`): this package, the top-level package the kernel is defined in, and
+every package of kernels its module refers to (a test's or a script's kernel that calls the
+renderer's). An edit to any of their Python files recompiles the kernels on their next call.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib
+import inspect
 from pathlib import Path
 
 from numba.core import types
@@ -64,11 +66,29 @@ def package_sources_hash(package: str) -> str:
     return digest.hexdigest()
 
 
+_KERNEL_PACKAGES: set[str] = set()  # top-level packages (or modules) that define kernels
+
+
+def _top_level(module_name: str) -> str:
+    return module_name.partition(".")[0]
+
+
+def reachable_packages(function) -> list[str]:
+    """The top-level packages whose kernels ``function`` may call: this one, its own, and those
+    of kernels its module's globals refer to (modules, kernels, functions, by their module)."""
+    names = {_top_level(__name__), _top_level(function.__module__)}
+    for value in function.__globals__.values():
+        module = value.__name__ if inspect.ismodule(value) else getattr(getattr(value, "py_func", value), "__module__", None)
+        if isinstance(module, str) and _top_level(module) in _KERNEL_PACKAGES:
+            names.add(_top_level(module))
+    return sorted(names)
+
+
 class ProjectCache(FunctionCache):
     """numba's on-disk cache of a kernel, keyed also on the sources of the packages it can call into."""
 
     def _index_key(self, sig, codegen):
-        packages = sorted({__name__.partition(".")[0], self._py_func.__module__.partition(".")[0]})
+        packages = reachable_packages(self._py_func)
         return super()._index_key(sig, codegen) + tuple(package_sources_hash(name) for name in packages)
 
 
@@ -76,6 +96,7 @@ def compile_kernel(function, cache: bool = True, **options) -> TypeDispatcher:
     """``function`` as a nopython kernel with ``options`` (numba's target options), like ``njit``."""
     options = {"nopython": True, "boundscheck": None, **options}
     kernel = TypeDispatcher(py_func=function, locals={}, targetoptions=options)
+    _KERNEL_PACKAGES.add(_top_level(function.__module__))
     if cache:
         kernel._cache = ProjectCache(function)  # what Dispatcher.enable_caching does, with our cache
     return kernel

@@ -62,3 +62,30 @@ def test_a_cached_kernel_is_recompiled_when_a_module_it_calls_changes(tmp_path):
     assert result == 2 and "data loaded" in log and "data saved" not in log
     (package / "callee.py").write_text(_CALLEE.format(3))
     assert _run_caller(tmp_path)[0] == 6
+
+
+_SCRIPT = ("from misseries.kernels.jit import jit\nimport edited.callee as callee\n\n\n"
+           "@jit\ndef thrice():\n    return 3 * callee.value()\n")
+
+
+def test_a_kernel_outside_any_package_sees_the_package_it_calls(tmp_path):
+    """A script's (or a test's) kernel that calls a package's kernel through a module reference is
+    recompiled when that package changes: keyed on its own package only, it returned 3 instead of 9."""
+    package = tmp_path / "edited"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "callee.py").write_text(_CALLEE.format(1))
+    (tmp_path / "script.py").write_text(_SCRIPT)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(Path(__file__).parents[2])]),
+           "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "NUMBA_DEBUG_CACHE": "1"}
+
+    def run():
+        done = subprocess.run([sys.executable, "-c", "from script import thrice; print('result', thrice())"],
+                              env=env, capture_output=True, text=True, check=True)
+        return int(done.stdout.split("result")[-1]), done.stdout
+
+    assert run()[0] == 3
+    result, log = run()
+    assert result == 3 and "data loaded" in log and "data saved" not in log
+    (package / "callee.py").write_text(_CALLEE.format(3))
+    assert run()[0] == 9
