@@ -35,7 +35,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from .bvh import _leaf_range, _push_nearest_first
+from .bvh import _leaf_range, _push_if, _push_nearest_first
 from .jit import jit, jit_inline, jit_noalloc
 
 LANES = 4
@@ -243,4 +243,48 @@ def packet_closest_hit(bvh, packet, stack):
             pending = stack[2 * top + 1] < farthest
         if not pending:
             break
+        ref = int(stack[2 * top])
+
+
+@jit_noalloc
+def packet_any_hit(bvh, packet, stack):
+    """Which lanes' rays hit something on (0, best_t) (shadow rays): ``best_j >= 0`` where one does.
+
+    A lane leaves the traversal at its first hit (its ``best_t`` becomes -1), and the
+    traversal ends when no lane is left or no entered node is pending. Children are visited
+    in the tree's order, as :func:`renderer.kernels.bvh.any_hit` visits them: nearest first
+    made the path tracer's shadow packets 4% slower on room, whose blockers of light from the
+    window are mostly far from the ray's origin. Each lane's answer is
+    :func:`renderer.kernels.bvh.any_hit`'s for the same ray: the box and triangle tests are
+    the same arithmetic, and whether a hit exists does not depend on the order of the visits.
+    """
+    nodes, children, tris = bvh.nodes, bvh.children, bvh.tri_vertex
+    ray, best_t, best_j, best_b1, best_b2 = packet.ray, packet.best_t, packet.best_j, packet.best_b1, packet.best_b2
+    for lane in range(LANES):
+        for axis in range(3):
+            ray[_RAY_INV_D + 4 * axis + lane] = 1.0 / ray[_RAY_D + 4 * axis + lane]
+        best_j[lane] = -1
+    ref, top = 0, 0
+    while True:
+        if ref >= 0:
+            box, refs = nodes[ref], children[ref]
+            top = _push_if(stack, top, refs[3], _nearest_entry(box, 3, ray, best_t))
+            top = _push_if(stack, top, refs[2], _nearest_entry(box, 2, ray, best_t))
+            top = _push_if(stack, top, refs[1], _nearest_entry(box, 1, ray, best_t))
+            top = _push_if(stack, top, refs[0], _nearest_entry(box, 0, ray, best_t))
+        else:
+            first, count = _leaf_range(ref)
+            for j in range(first, first + count):
+                _hit_triangle(tris[j], j, ray, best_t, best_j, best_b1, best_b2)
+            open_lanes = 0
+            for lane in range(LANES):
+                if best_j[lane] >= 0:
+                    best_t[lane] = -1.0
+                elif best_t[lane] >= 0.0:
+                    open_lanes += 1
+            if open_lanes == 0:
+                break
+        if top == 0:
+            break
+        top -= 1
         ref = int(stack[2 * top])

@@ -13,7 +13,10 @@ numbers (light choice, light point 2, BSDF lobe, BSDF direction 2, roulette).
 
 The ``LANES`` samples of a pixel are traced side by side (:func:`trace_paths`): their rays of
 one depth go through the BVH as one packet (:mod:`renderer.kernels.packet`), which finds for
-each the hit a ray traced alone would find. Samples reach the film in sample order.
+each the hit a ray traced alone would find, and so do the shadow rays of their next-event
+estimates at the vertices they reach (a second packet, traced once every lane has sampled
+its light point; each lane's contribution waits in ``PathLanes.direct``). Samples reach
+the film in sample order.
 
 A sample whose estimate is NaN or infinite is counted in ``bad`` and added as 0: it never
 reaches the film.
@@ -31,7 +34,7 @@ from misseries.kernels.weights import power_pair_weight
 
 from . import vec
 from .bsdf import bsdf_eval_pdf, bsdf_sample, has_nondelta
-from .bvh import any_hit, new_stack
+from .bvh import new_stack
 from .camera import generate_ray
 from .data import KernelScene
 from .film import add_sample
@@ -39,7 +42,7 @@ from .frame import frame_from_normal, to_local, to_world
 from .geometry import offset_origin, surface_point
 from .jit import jit, jit_inline, jit_noalloc, parallel_jit
 from .lights import emitted, light_pdf_a, sample_light_point
-from .packet import LANES, clear_lane, new_packet, packet_closest_hit, packet_direction, set_ray
+from .packet import LANES, clear_lane, new_packet, packet_any_hit, packet_closest_hit, packet_direction, set_ray
 from .rng import sample_key, uniform
 
 DIMS_PER_VERTEX = 7
@@ -57,24 +60,28 @@ class PathLanes(NamedTuple):
     prev_delta: np.ndarray  # [LANES] bool: was it a delta lobe (or the camera ray)
     depth: np.ndarray  # [LANES] int64 segments so far, the one being traced included
     rays: np.ndarray  # [LANES] int64 rays traced
+    direct: np.ndarray  # [LANES, 3] NEE's contribution at the last vertex, if its shadow ray is clear
 
 
 @jit
 def new_path_lanes():
     """Scratch state of one packet of paths."""
     return PathLanes(np.zeros(LANES, dtype=np.uint64), np.zeros((LANES, 3)), np.zeros((LANES, 3)), np.zeros(LANES),
-                     np.zeros(LANES, dtype=np.bool_), np.zeros(LANES, dtype=np.int64), np.zeros(LANES, dtype=np.int64))
+                     np.zeros(LANES, dtype=np.bool_), np.zeros(LANES, dtype=np.int64), np.zeros(LANES, dtype=np.int64),
+                     np.zeros((LANES, 3)))
 
 
 @jit_noalloc
-def trace_paths(scene, seed, pixel, first_sample, n_paths, lanes, packet, stack):
+def trace_paths(scene, seed, pixel, first_sample, n_paths, lanes, packet, shadow, stack):
     """Samples ``first_sample .. first_sample + n_paths - 1`` (n_paths <= LANES) of one pixel.
 
     The samples' paths advance together, one segment each per step, so that their rays
-    are traced as one packet (:func:`renderer.kernels.packet.packet_closest_hit`). Each
-    path is the same estimator and uses the same random numbers as when traced alone:
-    afterwards ``lanes.total[k]`` is the radiance estimate of sample ``first_sample + k``
-    and ``lanes.rays[k]`` the number of rays it traced.
+    are traced as one packet (:func:`renderer.kernels.packet.packet_closest_hit`), and so
+    are the shadow rays of their next-event estimates at the vertices they reach
+    (``shadow``, :func:`renderer.kernels.packet.packet_any_hit`). Each path is the same
+    estimator and uses the same random numbers as when traced alone: afterwards
+    ``lanes.total[k]`` is the radiance estimate of sample ``first_sample + k`` and
+    ``lanes.rays[k]`` the number of rays it traced.
     """
     camera, bvh = scene.camera, scene.bvh
     row, col = pixel // camera.width, pixel % camera.width
@@ -96,28 +103,47 @@ def trace_paths(scene, seed, pixel, first_sample, n_paths, lanes, packet, stack)
     n_alive = n_paths
     while n_alive > 0:
         packet_closest_hit(bvh, packet, stack)
+        n_shadow = 0
         for k in range(LANES):
+            clear_lane(shadow, k)
             if packet.best_t[k] < 0.0:  # no path in this lane
                 continue
             lanes.rays[k] += 1
             slot = packet.best_j[k]
             alive = False
             if slot >= 0:
-                alive, o, d, traced = _vertex(scene, lanes, k, packet_direction(packet, k), bvh.tri_index[slot],
-                                              packet.best_t[k], packet.best_b1[k], packet.best_b2[k], stack)
-                lanes.rays[k] += traced
+                alive, o, d = _vertex(scene, lanes, k, packet_direction(packet, k), bvh.tri_index[slot],
+                                      packet.best_t[k], packet.best_b1[k], packet.best_b2[k], shadow)
+                if shadow.best_t[k] >= 0.0:
+                    n_shadow += 1
             if alive:
                 set_ray(packet, k, o, d, np.inf)
             else:
                 clear_lane(packet, k)
                 n_alive -= 1
+        if n_shadow > 0:
+            _add_unshadowed(bvh, lanes, shadow, stack)
 
 
 @jit_inline
-def _vertex(scene, lanes, k, d, tri, t, b1, b2, stack):
+def _add_unshadowed(bvh, lanes, shadow, stack):
+    """Trace the packet of shadow rays; add each lane's NEE contribution where its ray is clear."""
+    traced = (shadow.best_t[0] >= 0.0, shadow.best_t[1] >= 0.0, shadow.best_t[2] >= 0.0, shadow.best_t[3] >= 0.0)
+    packet_any_hit(bvh, shadow, stack)
+    for k in range(LANES):
+        if traced[k]:
+            lanes.rays[k] += 1
+            if shadow.best_j[k] < 0:
+                for c in range(3):
+                    lanes.total[k, c] += lanes.direct[k, c]
+
+
+@jit_inline
+def _vertex(scene, lanes, k, d, tri, t, b1, b2, shadow):
     """Lane ``k``'s path at its hit: emission, NEE, then BSDF sample and roulette.
 
-    Returns whether the path goes on, the next ray and the rays NEE traced.
+    Returns whether the path goes on and the next ray. NEE's shadow ray goes into lane ``k``
+    of ``shadow`` (which the caller has cleared), its contribution into ``lanes.direct[k]``.
     """
     mesh, mats, radiance = scene.mesh, scene.materials, scene.emitters.radiance
     max_depth, rr_depth = scene.max_depth, scene.rr_depth
@@ -136,7 +162,7 @@ def _vertex(scene, lanes, k, d, tri, t, b1, b2, stack):
                 pdf_light_w = light_pdf_a(scene, tri) * t * t / cos_light if cos_light > 0.0 else 0.0
                 weight = power_pair_weight(lanes.prev_pdf_w[k], pdf_light_w, 2.0)
             total = vec.add(total, vec.scale(vec.mul(throughput, le), weight))
-    alive, traced = False, 0
+    alive = False
     o = p
     if not (max_depth >= 0 and depth >= max_depth):
         m = mesh.material[tri]
@@ -144,8 +170,12 @@ def _vertex(scene, lanes, k, d, tri, t, b1, b2, stack):
         wi = to_local(frame, wi_world)
         base = 2 + DIMS_PER_VERTEX * (depth - 1)
         if has_nondelta(mats, m):
-            contribution, traced = _next_event(scene, frame, p, n_g, wi, m, key, base, stack)
-            total = vec.add(total, vec.mul(throughput, contribution))
+            contribution, origin, direction, length = _next_event(scene, frame, p, n_g, wi, m, key, base)
+            if length > 0.0:
+                set_ray(shadow, k, origin, direction, length)
+                direct = vec.mul(throughput, contribution)
+                for c in range(3):
+                    lanes.direct[k, c] = direct[c]
         wo, weight, pdf_w, delta = bsdf_sample(mats, m, wi, uniform(key, base + 3), uniform(key, base + 4),
                                               uniform(key, base + 5))
         if not vec.is_black(weight):
@@ -165,43 +195,44 @@ def _vertex(scene, lanes, k, d, tri, t, b1, b2, stack):
     for c in range(3):
         lanes.throughput[k, c] = throughput[c]
         lanes.total[k, c] = total[c]
-    return alive, o, d, traced
+    return alive, o, d
 
 
 @jit_inline
-def _next_event(scene, frame, p, n_g, wi, m, key, base, stack):
-    """NEE at a surface point: the MIS-weighted direct light and the rays traced (0 or 1)."""
+def _next_event(scene, frame, p, n_g, wi, m, key, base):
+    """NEE at a surface point: the MIS-weighted direct light if the light point is visible,
+    and the shadow ray that decides it, ``(contribution, origin, direction, length)``;
+    length 0 where no ray is needed (the contribution is then 0)."""
     mesh = scene.mesh
     light_tri, lp, ln_g, ln_s, pdf_a = sample_light_point(scene, uniform(key, base), uniform(key, base + 1),
                                                           uniform(key, base + 2))
     black = (0.0, 0.0, 0.0)
     if light_tri < 0 or pdf_a <= 0.0:
-        return black, 0
+        return black, p, black, 0.0
     to_light = vec.sub(lp, p)
     dist2 = vec.dot(to_light, to_light)
     if dist2 <= 0.0:
-        return black, 0
+        return black, p, black, 0.0
     dist = math.sqrt(dist2)
     wl = vec.scale(to_light, 1.0 / dist)
     le = emitted(scene.emitters.radiance, mesh.emitter[light_tri], ln_s, vec.neg(wl))
     cos_light = abs(vec.dot(ln_g, wl))
     if vec.is_black(le) or cos_light <= 0.0:
-        return black, 0
+        return black, p, black, 0.0
     wo = to_local(frame, wl)
     f, pdf_bsdf_w = bsdf_eval_pdf(scene.materials, m, wi, wo)
     if vec.is_black(f):
-        return black, 0
+        return black, p, black, 0.0
     origin = offset_origin(p, n_g, wl)
     target = offset_origin(lp, ln_g, vec.neg(wl))
     segment = vec.sub(target, origin)
     seg_len = vec.length(segment)
     if seg_len <= 0.0:
-        return black, 0
-    if any_hit(scene.bvh, origin, vec.scale(segment, 1.0 / seg_len), 0.0, seg_len * (1.0 - _SHADOW_EPS), stack):
-        return black, 1
+        return black, p, black, 0.0
     pdf_light_w = pdf_a * dist2 / cos_light
     weight = power_pair_weight(pdf_light_w, pdf_bsdf_w, 2.0)
-    return vec.scale(vec.mul(f, le), abs(wo[2]) * weight / pdf_light_w), 1
+    contribution = vec.scale(vec.mul(f, le), abs(wo[2]) * weight / pdf_light_w)
+    return contribution, origin, vec.scale(segment, 1.0 / seg_len), seg_len * (1.0 - _SHADOW_EPS)
 
 
 def render_pass(scene, seed, sample_start, n_samples, total, total_sq, count, bad, rays):
@@ -240,12 +271,13 @@ def _render_pass_parallel(mesh, materials, emitters, bvh, lights, camera, max_de
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
         stack = new_stack()
         packet = new_packet()
+        shadow = new_packet()
         lanes = new_path_lanes()
         for pixel in range(chunk * _PIXELS_PER_CHUNK, min(n_pixels, (chunk + 1) * _PIXELS_PER_CHUNK)):
             row, col = pixel // width, pixel % width
             for first in range(sample_start, end, LANES):
                 n_paths = min(LANES, end - first)
-                trace_paths(scene, seed, pixel, first, n_paths, lanes, packet, stack)
+                trace_paths(scene, seed, pixel, first, n_paths, lanes, packet, shadow, stack)
                 for k in range(n_paths):  # in sample order: the film's sums do not depend on the packets
                     rays[pixel] += lanes.rays[k]
                     value = (lanes.total[k, 0], lanes.total[k, 1], lanes.total[k, 2])

@@ -173,6 +173,43 @@ def test_packet_closest_hit_matches_single_rays_and_brute_force(n_tris, clustere
             assert t[i] == pytest.approx(ts[0], rel=1e-12)
 
 
+
+@jit
+def _packet_any_many(bvh, origins, dirs, t_max, n_lanes):
+    """Whether consecutive rays, in packets of ``n_lanes`` (<= LANES) lanes, hit anything."""
+    n = origins.shape[0]
+    blocked = np.zeros(n, dtype=np.bool_)
+    stack = B.new_stack()
+    packet = P.new_packet()
+    for first in range(0, n, n_lanes):
+        for k in range(P.LANES):
+            i = first + k
+            if k < n_lanes and i < n:
+                P.set_ray(packet, k, (origins[i, 0], origins[i, 1], origins[i, 2]),
+                          (dirs[i, 0], dirs[i, 1], dirs[i, 2]), t_max[i])
+            else:
+                P.clear_lane(packet, k)
+        P.packet_any_hit(bvh, packet, stack)
+        for k in range(min(n_lanes, n - first)):
+            blocked[first + k] = packet.best_j[k] >= 0
+    return blocked
+
+
+@pytest.mark.parametrize("n_tris,clustered", [(1, False), (7, False), (300, False), (3000, True)])
+@pytest.mark.parametrize("n_lanes", [1, 3, 4])
+def test_packet_any_hit_matches_single_shadow_rays(n_tris, clustered, n_lanes):
+    """Each lane of a shadow packet is blocked exactly when ``any_hit`` says its ray is."""
+    rng = np.random.default_rng(n_tris + 29)
+    positions, triangles = soup(rng, n_tris, clustered=clustered)
+    bvh = B.build_bvh(positions, triangles)
+    origins, dirs = rays(rng, 2000, positions, triangles)
+    t_max = np.where(rng.random(2000) < 0.2, np.inf, 2.0 * rng.random(2000))
+    blocked = _packet_any_many(bvh, origins, dirs, t_max, n_lanes)
+    single = _any_many(bvh, origins, dirs, t_max)
+    assert np.array_equal(blocked, single)
+    assert 0 < single.sum() < 2000 or n_tris < 300  # both answers occur
+
+
 def test_all_hits_are_every_crossing_sorted():
     rng = np.random.default_rng(5)
     positions, triangles = soup(rng, 2000, size=0.2, clustered=True)
