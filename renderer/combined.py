@@ -142,6 +142,20 @@ def precisions(variance: np.ndarray) -> np.ndarray:
     return np.where(known, 1.0 / safe, 0.0)
 
 
+def expected_variance_factor(dof: int) -> float:
+    """``E[var | s^2] / s^2`` for a variance ``s^2`` measured with ``dof`` degrees of freedom: ``dof / (dof - 2)``.
+
+    The weights and the plan use precisions, and the inverse of a variance measured from a
+    few batch means overstates the true precision by this factor on average (``dof / s^2``
+    is ``chi-square(dof) / var``, whose inverse has mean ``1 / (dof - 2)``). The variance's
+    posterior mean (normal batch means, the scale-invariant prior ``1 / var``) removes that:
+    with the pilot's usual 8 batches the ray bundles' variance is 7/5 of the measured one.
+    """
+    if dof <= 2:
+        raise ValueError(f"expected_variance_factor: needs more than 2 degrees of freedom, got {dof}")
+    return dof / (dof - 2)
+
+
 def bdpt_precision(counts: np.ndarray, precision_bdpt: np.ndarray, splat_variance: np.ndarray | float,
                    light_paths: float) -> np.ndarray:
     """Precision of BDPT's smooth class at ``counts`` samples per pixel: ``1 / (v_c / n_p + v_s / n_mean)``.
@@ -603,6 +617,8 @@ class CombinedRenderer:
         # the ray bundles' longer paths (their image less its emission and first shot) against BDPT's smooth class
         var_bias = self._bundle_bias_squared(chain.image - self._bundle_emission() - chain.direct_part, smooth, mask,
                                              var_bundles / iterations, chain.batches.n_batches)
+        # the plan and the weights take its precision: that of a few batch means is too high on average
+        var_bundles = var_bundles * expected_variance_factor(chain.batches.n_batches - 1)
         # every chain burnt in, and BUNDLE_GAP more iterations of each between pilot and main run
         gap = max(BUNDLE_GAP * chain.chains, self.bundle_options["burn_in"] * chain.chains - chain.steps)
         for _ in range(gap):

@@ -19,8 +19,9 @@ import pytest
 from scipy import stats
 
 from renderer.bdpt import BDPT
-from renderer.combined import (BDPTImages, CombinedRenderer, bdpt_precision, box_filter, leave_one_out_pool,
-                               one_sample_variance, precisions, prefix_weight, render_combined, sample_blocks)
+from renderer.combined import (BDPTImages, CombinedRenderer, bdpt_precision, box_filter, expected_variance_factor,
+                               leave_one_out_pool, one_sample_variance, precisions, prefix_weight, render_combined,
+                               sample_blocks)
 from renderer.compare import RELMSE_EPSILON
 from renderer.film import Film
 from renderer.kernels.combined import DIRECT, EMISSION, SEED, SMOOTH, SPECULAR
@@ -233,6 +234,24 @@ def test_the_splats_precision_grows_with_the_mean_count_not_the_pixels():
     """Per-sample variance 1, of which 0.5 splats; 2.5 light paths per pixel: 0.5 / n + 0.5 / 2.5."""
     own = bdpt_precision(np.array([1.0, 4.0, 0.0]), np.array([1.0, 1.0, 1.0]), np.array([0.5, 0.5, 0.5]), 2.5)
     np.testing.assert_allclose(own, [1.0 / 0.7, 1.0 / 0.325, 0.0], rtol=1e-12)
+
+
+
+def test_the_expected_variance_of_a_few_batch_means_gives_precisions_without_bias():
+    """Eight batch means of variance 2, 200,000 times: the plain precision ``1 / s^2`` is 7/5 of
+    the true one on average, the one of ``factor x s^2`` is the true one. The mean of 1 / s^2
+    has a relative standard error of 0.18% here (its relative spread is 0.82 for 7 degrees
+    of freedom); a 2% tolerance is 11 of them: false failure below 1e-20 (normal tail)."""
+    rng = np.random.default_rng(8)
+    means = rng.normal(0.0, math.sqrt(2.0), size=(200_000, 8))
+    measured = means.var(axis=1, ddof=1)
+    factor = expected_variance_factor(7)
+    assert factor == 7 / 5
+    assert np.mean(2.0 / measured) == pytest.approx(7 / 5, rel=0.02)
+    assert np.mean(2.0 / (factor * measured)) == pytest.approx(1.0, rel=0.02)
+    for dof in (2, 1, 0):
+        with pytest.raises(ValueError, match="more than 2 degrees of freedom"):
+            expected_variance_factor(dof)
 
 
 _FRESH_CACHE_SCRIPT = """
