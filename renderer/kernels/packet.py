@@ -206,6 +206,16 @@ def _hit_triangle(typingctx, tri, slot, ray, best_t, best_j, best_b1, best_b2):
     return signature, codegen
 
 
+@jit_inline
+def _start_traversal(packet):
+    """Before a traversal: the lanes' inverse directions, and no hit yet."""
+    ray = packet.ray
+    for lane in range(LANES):
+        for axis in range(3):
+            ray[_RAY_INV_D + 4 * axis + lane] = 1.0 / ray[_RAY_D + 4 * axis + lane]
+        packet.best_j[lane] = -1
+
+
 @jit_noalloc
 def packet_closest_hit(bvh, packet, stack):
     """Nearest hit of every lane's ray on (0, best_t); lanes with best_t < 0 take no part.
@@ -216,10 +226,7 @@ def packet_closest_hit(bvh, packet, stack):
     """
     nodes, children, tris = bvh.nodes, bvh.children, bvh.tri_vertex
     ray, best_t, best_j, best_b1, best_b2 = packet.ray, packet.best_t, packet.best_j, packet.best_b1, packet.best_b2
-    for lane in range(LANES):
-        for axis in range(3):
-            ray[_RAY_INV_D + 4 * axis + lane] = 1.0 / ray[_RAY_D + 4 * axis + lane]
-        best_j[lane] = -1
+    _start_traversal(packet)
     ref, top = 0, 0
     while True:
         if ref >= 0:
@@ -260,10 +267,7 @@ def packet_any_hit(bvh, packet, stack):
     """
     nodes, children, tris = bvh.nodes, bvh.children, bvh.tri_vertex
     ray, best_t, best_j, best_b1, best_b2 = packet.ray, packet.best_t, packet.best_j, packet.best_b1, packet.best_b2
-    for lane in range(LANES):
-        for axis in range(3):
-            ray[_RAY_INV_D + 4 * axis + lane] = 1.0 / ray[_RAY_D + 4 * axis + lane]
-        best_j[lane] = -1
+    _start_traversal(packet)
     ref, top = 0, 0
     while True:
         if ref >= 0:

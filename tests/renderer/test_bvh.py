@@ -108,6 +108,18 @@ def test_closest_and_any_hit_match_brute_force(n_tris, clustered):
 
 
 @jit
+def _load_packet(packet, origins, dirs, t_max, first, n_lanes):
+    """Rays ``first ..`` into the packet's first ``n_lanes`` lanes (fewer at the end); the other lanes empty."""
+    for k in range(P.LANES):
+        i = first + k
+        if k < n_lanes and i < origins.shape[0]:
+            P.set_ray(packet, k, (origins[i, 0], origins[i, 1], origins[i, 2]),
+                      (dirs[i, 0], dirs[i, 1], dirs[i, 2]), t_max[i])
+        else:
+            P.clear_lane(packet, k)
+
+
+@jit
 def _packet_many(bvh, origins, dirs, t_max, n_lanes):
     """Closest hits of consecutive rays in packets of ``n_lanes`` (<= LANES) lanes."""
     n = origins.shape[0]
@@ -118,13 +130,7 @@ def _packet_many(bvh, origins, dirs, t_max, n_lanes):
     stack = B.new_stack()
     packet = P.new_packet()
     for first in range(0, n, n_lanes):
-        for k in range(P.LANES):
-            i = first + k
-            if k < n_lanes and i < n:
-                P.set_ray(packet, k, (origins[i, 0], origins[i, 1], origins[i, 2]),
-                          (dirs[i, 0], dirs[i, 1], dirs[i, 2]), t_max[i])
-            else:
-                P.clear_lane(packet, k)
+        _load_packet(packet, origins, dirs, t_max, first, n_lanes)
         P.packet_closest_hit(bvh, packet, stack)
         for k in range(min(n_lanes, n - first)):
             j = packet.best_j[k]
@@ -173,7 +179,6 @@ def test_packet_closest_hit_matches_single_rays_and_brute_force(n_tris, clustere
             assert t[i] == pytest.approx(ts[0], rel=1e-12)
 
 
-
 @jit
 def _packet_any_many(bvh, origins, dirs, t_max, n_lanes):
     """Whether consecutive rays, in packets of ``n_lanes`` (<= LANES) lanes, hit anything."""
@@ -182,13 +187,7 @@ def _packet_any_many(bvh, origins, dirs, t_max, n_lanes):
     stack = B.new_stack()
     packet = P.new_packet()
     for first in range(0, n, n_lanes):
-        for k in range(P.LANES):
-            i = first + k
-            if k < n_lanes and i < n:
-                P.set_ray(packet, k, (origins[i, 0], origins[i, 1], origins[i, 2]),
-                          (dirs[i, 0], dirs[i, 1], dirs[i, 2]), t_max[i])
-            else:
-                P.clear_lane(packet, k)
+        _load_packet(packet, origins, dirs, t_max, first, n_lanes)
         P.packet_any_hit(bvh, packet, stack)
         for k in range(min(n_lanes, n - first)):
             blocked[first + k] = packet.best_j[k] >= 0
