@@ -34,13 +34,13 @@ from renderer.scene.model import DIFFUSE
 
 from . import vec
 from .bsdf import bsdf_eval, cosine_hemisphere, lambertian_eval
-from .bvh import any_hit, closest_hit, new_stack
+from .bvh import any_hit, new_stack
 from .data import KernelScene
 from .frame import frame_from_normal, to_local, to_world
 from .geometry import offset_origin, sample_triangle_barycentrics, surface_point
 from .jit import jit, jit_noalloc, parallel_jit
 from .lattice import lattice_patch
-from .lights import emitted, light_pdf_a, sample_light_point
+from .lights import emitted, first_light_hit, light_pdf_a, sample_light_point
 from .rng import sample_key, uniform
 
 TWO_PI = 2.0 * math.pi
@@ -124,8 +124,8 @@ def _direct_sample(scene, x, n_g, two_sided, technique, u0, u1, u2, stack):
     p_cos = _cosine_pdf_w(n_g, two_sided, w)
     if p_cos <= 0.0:
         return black, black, 0.0
-    tri, t, b1, b2 = closest_hit(scene.bvh, offset_origin(x, n_g, w), w, 0.0, np.inf, stack)
-    if tri < 0 or mesh.emitter[tri] < 0:
+    tri, t, b1, b2 = first_light_hit(scene, offset_origin(x, n_g, w), w, stack)
+    if tri < 0:
         return w, black, 0.5 * p_cos
     lp, ln_g, ln_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
     le = emitted(scene.emitters.radiance, mesh.emitter[tri], ln_s, vec.neg(w))

@@ -9,6 +9,10 @@ emitter hit by a BSDF-sampled ray looks up the density NEE would have had (for M
 Emission is one-sided: ``Le(x, w) = radiance`` if ``dot(n_s, w) > 0`` else 0, with ``n_s``
 the shading normal (the face normal for ``rectangle`` and ``cube``). Conversions between
 area and solid angle use the geometric normal ``n_g``.
+
+:func:`first_light_hit` asks whether a ray's first hit is on a light. A scene of a few
+emitting triangles answers it without a closest-hit traversal: the ray is tested against
+those triangles alone, and only when it meets one does a shadow ray check the way there.
 """
 
 from __future__ import annotations
@@ -20,8 +24,11 @@ import numpy as np
 
 from . import geometry, vec
 from .bsdf import cosine_hemisphere
+from .bvh import _hit_triangle, any_hit, closest_hit
 from .frame import frame_from_normal, to_world
 from .jit import jit_inline, jit_noalloc
+
+FEW_LIGHT_TRIANGLES = 16  # up to this many emitting triangles, first_light_hit tests them alone
 
 
 class Lights(NamedTuple):
@@ -31,6 +38,7 @@ class Lights(NamedTuple):
     cdf: np.ndarray  # [K] float64 cumulative selection probabilities, cdf[-1] = 1
     tri_pdf_a: np.ndarray  # [T] float64 area density of light sampling on each mesh triangle
     total_power: float  # sum of triangle powers (W, RGB mean), 0 without emitters
+    tri_vertex: np.ndarray  # [K, 9] float64 rows (v0, e1 = v1 - v0, e2 = v2 - v0) of ``tri``, as the BVH's
 
 
 def build_lights(positions, triangles, emitter, radiance) -> Lights:
@@ -51,7 +59,10 @@ def build_lights(positions, triangles, emitter, radiance) -> Lights:
         tri_pdf_a[emitting] = probability / area
     else:
         cdf = np.zeros(0)
-    return Lights(np.ascontiguousarray(emitting, dtype=np.int32), np.ascontiguousarray(cdf), tri_pdf_a, total)
+    corners = positions[triangles[emitting]]  # [K, 3 corners, 3]
+    tri_vertex = np.concatenate([corners[:, 0], corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]], axis=1)
+    return Lights(np.ascontiguousarray(emitting, dtype=np.int32), np.ascontiguousarray(cdf), tri_pdf_a, total,
+                  np.ascontiguousarray(tri_vertex, dtype=np.float64).reshape(len(emitting), 9))
 
 
 @jit_inline
@@ -86,6 +97,32 @@ def sample_light_point(scene, u_select, u1, u2):
     mesh = scene.mesh
     p, n_g, n_s = geometry.surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
     return tri, p, n_g, n_s, lights.tri_pdf_a[tri]
+
+
+@jit_noalloc
+def first_light_hit(scene, o, d, stack):
+    """The first hit of the ray ``o + t d`` (t > 0) if it lies on a light, ``(tri, t, b1, b2)``; else tri = -1.
+
+    A light is a triangle of ``scene.lights.tri``. With at most :data:`FEW_LIGHT_TRIANGLES`
+    of them the ray is tested against them alone (the BVH's triangle test, so ``t`` and the
+    barycentrics are the closest hit's), and a shadow ray up to the nearest one decides
+    whether anything comes first; a ray that meets no light then costs no traversal. With
+    more, it is the closest hit, kept when it lies on a light.
+    """
+    lights = scene.lights
+    if lights.tri.shape[0] > FEW_LIGHT_TRIANGLES:
+        tri, t, b1, b2 = closest_hit(scene.bvh, o, d, 0.0, np.inf, stack)
+        if tri < 0 or lights.tri_pdf_a[tri] <= 0.0:
+            return -1, np.inf, 0.0, 0.0
+        return tri, t, b1, b2
+    nearest, best_t, best_b1, best_b2 = -1, np.inf, 0.0, 0.0
+    for k in range(lights.tri.shape[0]):
+        t, b1, b2 = _hit_triangle(lights.tri_vertex, k, o, d, 0.0, best_t)
+        if t < best_t:
+            nearest, best_t, best_b1, best_b2 = k, t, b1, b2
+    if nearest < 0 or any_hit(scene.bvh, o, d, 0.0, best_t, stack):
+        return -1, np.inf, 0.0, 0.0
+    return lights.tri[nearest], best_t, best_b1, best_b2
 
 
 @jit_inline

@@ -1,13 +1,14 @@
 """Area lights: choice by power, points by area, one-sided emission, emission sampling."""
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 import pytest
 from scipy import stats
 
 from misseries.testing.chi2 import PlanarDomain, SphericalDomain, chi2_test
-from renderer.kernels import geometry, lights as L
+from renderer.kernels import bvh as B, geometry, lights as L
 from renderer.kernels.data import prepare_scene
 from renderer.kernels.frame import frame_from_normal, to_local
 from renderer.kernels.jit import jit
@@ -119,3 +120,54 @@ def test_a_scene_without_lights_samples_nothing():
                                                 np.full(6, -1, dtype=np.int32), scene.emitters.radiance))
     tri, *_ , pdf_a = L.sample_light_point(dark, 0.5, 0.5, 0.5)
     assert tri == -1 and pdf_a == 0.0
+
+
+class _RayScene(NamedTuple):
+    """What :func:`renderer.kernels.lights.first_light_hit` reads of a scene."""
+
+    bvh: object
+    lights: object
+
+
+@jit
+def _light_hits(scene, origins, dirs, alone):
+    """Per ray ``(tri, t, b1, b2)``: by ``first_light_hit``, or (``alone`` False) by the closest hit kept on a light."""
+    out = np.empty((origins.shape[0], 4))
+    stack = B.new_stack()
+    for i in range(origins.shape[0]):
+        o = (origins[i, 0], origins[i, 1], origins[i, 2])
+        d = (dirs[i, 0], dirs[i, 1], dirs[i, 2])
+        if alone:
+            tri, t, b1, b2 = L.first_light_hit(scene, o, d, stack)
+        else:
+            tri, t, b1, b2 = B.closest_hit(scene.bvh, o, d, 0.0, np.inf, stack)
+            if tri >= 0 and scene.lights.tri_pdf_a[tri] <= 0.0:
+                tri, t, b1, b2 = -1, np.inf, 0.0, 0.0
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = tri, t, b1, b2
+    return out
+
+
+@pytest.mark.parametrize("n_lights", [1, 6, L.FEW_LIGHT_TRIANGLES + 4])
+def test_the_first_light_hit_is_the_closest_hit_when_it_lies_on_a_light(n_lights):
+    """Exactly the closest hit's triangle, distance and barycentrics, or none, on 4000 rays through a soup
+    of 400 triangles, half of them aimed at the lights; emitters of zero power block as any triangle."""
+    rng = np.random.default_rng(n_lights)
+    n = 400
+    positions = (rng.random((n, 1, 3)) + 0.1 * rng.normal(size=(n, 3, 3))).reshape(-1, 3)
+    triangles = np.arange(3 * n, dtype=np.int32).reshape(n, 3)
+    emitter = np.full(n, -1, dtype=np.int32)
+    chosen = rng.choice(n, n_lights + 5, replace=False)
+    emitter[chosen[:n_lights]] = 0
+    emitter[chosen[n_lights:]] = 1  # black emitters: no light, but in the way
+    lights = L.build_lights(positions, triangles, emitter, np.array([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]]))
+    scene = _RayScene(B.build_bvh(positions, triangles), lights)
+    origins = rng.random((4000, 3)) * 1.6 - 0.3
+    targets = positions[triangles[rng.choice(chosen[:n_lights], 4000)]].mean(axis=1)
+    dirs = np.where(rng.random((4000, 1)) < 0.5, targets - origins, rng.normal(size=(4000, 3)))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    found, reference = _light_hits(scene, origins, dirs, True), _light_hits(scene, origins, dirs, False)
+    assert np.array_equal(found, reference)
+    on_light = found[:, 0] >= 0
+    assert on_light.sum() > 300 and np.isin(found[on_light, 0], chosen[:n_lights]).all()
+    assert (_light_hits(scene._replace(lights=lights._replace(tri_pdf_a=np.ones(n))), origins, dirs, False)[:, 0]
+            >= 0).sum() > on_light.sum() + 300  # many rays meet something else first: the shadow ray matters
