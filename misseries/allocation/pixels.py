@@ -52,7 +52,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from misseries.kernels.jit import jit
+from numba import prange
+
+from misseries.kernels.jit import jit, parallel_jit
 
 
 def _per_pixel(name: str, values, shape=None) -> np.ndarray:
@@ -271,14 +273,25 @@ def _pixel_count(c, steep, m, q, d, multiplier):
     return n, 1.0 / slope
 
 
+@parallel_jit
+def _pixel_counts(c, steep, m, q, d, multiplier, n, slopes):
+    """Every pixel's :func:`_pixel_count` at ``multiplier`` into ``n`` and ``slopes``, pixels on the threads."""
+    for p in prange(c.shape[0]):
+        n[p], slopes[p] = _pixel_count(c[p], steep[p], m[p], q[p], d[p], multiplier)
+
+
 @jit
-def _counts_at(c, steep, m, q, d, multiplier, n):
-    """Every pixel's :func:`_pixel_count` at ``multiplier`` into ``n``; their sum and its derivative."""
+def _counts_at(c, steep, m, q, d, multiplier, n, slopes):
+    """Every pixel's :func:`_pixel_count` at ``multiplier`` into ``n``; their sum and its derivative.
+
+    The roots are found in parallel, the sums taken in pixel order, so the counts do not
+    depend on the thread count.
+    """
+    _pixel_counts(c, steep, m, q, d, multiplier, n, slopes)
     total, derivative = 0.0, 0.0
     for p in range(c.shape[0]):
-        n[p], slope = _pixel_count(c[p], steep[p], m[p], q[p], d[p], multiplier)
         total += n[p]
-        derivative += slope
+        derivative += slopes[p]
     return total, derivative
 
 
@@ -291,7 +304,7 @@ def _kkt_counts(c, steep, m, q, d, total, guess):
     factors of 4), then Newton steps on ``log L`` kept inside the bracket (bisection where a
     step leaves it).
     """
-    n = np.zeros(c.shape[0])
+    n, slopes = np.zeros(c.shape[0]), np.zeros(c.shape[0])
     if guess > 0.0:
         high, low = 1.25 * guess, 0.8 * guess
     else:
@@ -301,13 +314,13 @@ def _kkt_counts(c, steep, m, q, d, total, guess):
             bound += math.sqrt(q[p] * (d[p] + (c[p] / (steep[p] * steep[p]) if c[p] > 0.0 else 0.0)))
         high = (bound / total) ** 2
         low = 0.5 * high
-    while _counts_at(c, steep, m, q, d, low, n)[0] < total:
+    while _counts_at(c, steep, m, q, d, low, n, slopes)[0] < total:
         low *= 0.25
-    while _counts_at(c, steep, m, q, d, high, n)[0] > total:
+    while _counts_at(c, steep, m, q, d, high, n, slopes)[0] > total:
         high *= 4.0
     multiplier = math.sqrt(low * high)
     for _ in range(200):
-        found, derivative = _counts_at(c, steep, m, q, d, multiplier, n)
+        found, derivative = _counts_at(c, steep, m, q, d, multiplier, n, slopes)
         error = found - total
         if abs(error) <= 1e-12 * total:
             break
@@ -320,7 +333,7 @@ def _kkt_counts(c, steep, m, q, d, total, guess):
         multiplier = proposal if low < proposal < high else math.sqrt(low * high)
         if high <= low * (1.0 + 1e-15):
             break
-    found = _counts_at(c, steep, m, q, d, multiplier, n)[0]
+    found = _counts_at(c, steep, m, q, d, multiplier, n, slopes)[0]
     for p in range(c.shape[0]):
         n[p] *= total / found  # remove the last drift
     return n, multiplier

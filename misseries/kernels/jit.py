@@ -15,6 +15,12 @@ of every kernel here is also keyed on the sources of the packages it can reach
 (:class:`ProjectCache`): this package, the top-level package the kernel is defined in, and
 every package of kernels its module refers to (a test's or a script's kernel that calls the
 renderer's). An edit to any of their Python files recompiles the kernels on their next call.
+
+A kernel's cache index lists the argument types of every version compiled, pickled: a version
+compiled for a type of a test or a script (a tuple class of its own) names that module, and
+numba alone then fails with ``ModuleNotFoundError`` in every process that cannot import it,
+at the kernel's first call. Here such an index reads as empty (:class:`ForgivingIndex`): the
+kernel compiles anew and the index is rewritten without the foreign versions.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ import inspect
 from pathlib import Path
 
 from numba.core import types
-from numba.core.caching import FunctionCache
+from numba.core.caching import FunctionCache, IndexDataCacheFile
 from numba.core.registry import CPUDispatcher
 from numba.core.typing import templates
 
@@ -84,8 +90,22 @@ def reachable_packages(function) -> list[str]:
     return sorted(names)
 
 
+class ForgivingIndex(IndexDataCacheFile):
+    """A cache index that reads as empty when it names a module this process cannot import."""
+
+    def _load_index(self):
+        try:
+            return super()._load_index()
+        except (ImportError, AttributeError):  # a version for a type of a test's or a script's module
+            return {}
+
+
 class ProjectCache(FunctionCache):
     """numba's on-disk cache of a kernel, keyed also on the sources of the packages it can call into."""
+
+    def __init__(self, py_func):
+        super().__init__(py_func)
+        self._cache_file.__class__ = ForgivingIndex  # the same file, read forgivingly
 
     def _index_key(self, sig, codegen):
         packages = reachable_packages(self._py_func)
@@ -105,6 +125,11 @@ def compile_kernel(function, cache: bool = True, **options) -> TypeDispatcher:
 def jit(function):
     """Compile ``function`` as a cached, GIL-free nopython kernel."""
     return compile_kernel(function, **_OPTIONS)
+
+
+def parallel_jit(function):
+    """Like :func:`jit`, with ``prange`` loops run on numba's threads (``NUMBA_NUM_THREADS``)."""
+    return compile_kernel(function, parallel=True, **_OPTIONS)
 
 
 def inline_jit(function):

@@ -89,3 +89,32 @@ def test_a_kernel_outside_any_package_sees_the_package_it_calls(tmp_path):
     assert result == 3 and "data loaded" in log and "data saved" not in log
     (package / "callee.py").write_text(_CALLEE.format(3))
     assert run()[0] == 9
+
+
+_TYPED_CALLEE = "from misseries.kernels.jit import jit\n\n\n@jit\ndef first(pair):\n    return pair[0]\n"
+_OWN_TYPE = ("from typing import NamedTuple\n\nfrom edited.callee import first\n\n\n"
+             "class Pair(NamedTuple):\n    a: float\n    b: float\n\n\nprint('result', first(Pair(4.0, 5.0)))\n")
+
+
+def test_a_kernel_compiled_for_a_scripts_own_type_still_loads_where_that_script_is_unknown(tmp_path):
+    """The callee's index then names the script's tuple class; numba alone raised ModuleNotFoundError
+    in the next process (which cannot import the script) before it could compile its own version."""
+    package = tmp_path / "edited"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "callee.py").write_text(_TYPED_CALLEE)
+    scripts = tmp_path / "scripts"
+    scripts.mkdir()
+    (scripts / "own_type.py").write_text(_OWN_TYPE)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "NUMBA_DEBUG_CACHE": "1"}
+
+    def run(command, *path):
+        env["PYTHONPATH"] = os.pathsep.join([*map(str, path), str(tmp_path), str(Path(__file__).parents[2])])
+        done = subprocess.run([sys.executable, "-c", command], env=env, capture_output=True, text=True, check=True)
+        return float(done.stdout.split("result")[-1]), done.stdout
+
+    assert run("import own_type", scripts)[0] == 4.0
+    result, log = run("from edited.callee import first; print('result', first((6.0, 7.0)))")
+    assert result == 6.0 and "data saved" in log
+    result, log = run("from edited.callee import first; print('result', first((6.0, 7.0)))")
+    assert result == 6.0 and "data loaded" in log and "data saved" not in log  # the rewritten index serves

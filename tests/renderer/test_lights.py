@@ -1,7 +1,6 @@
 """Area lights: choice by power, points by area, one-sided emission, emission sampling."""
 
 import math
-from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -122,13 +121,6 @@ def test_a_scene_without_lights_samples_nothing():
     assert tri == -1 and pdf_a == 0.0
 
 
-class _RayScene(NamedTuple):
-    """What :func:`renderer.kernels.lights.first_light_hit` reads of a scene."""
-
-    bvh: object
-    lights: object
-
-
 @jit
 def _light_hits(scene, origins, dirs, alone):
     """Per ray ``(tri, t, b1, b2)``: by ``first_light_hit``, or (``alone`` False) by the closest hit kept on a light."""
@@ -160,7 +152,9 @@ def test_the_first_light_hit_is_the_closest_hit_when_it_lies_on_a_light(n_lights
     emitter[chosen[:n_lights]] = 0
     emitter[chosen[n_lights:]] = 1  # black emitters: no light, but in the way
     lights = L.build_lights(positions, triangles, emitter, np.array([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]]))
-    scene = _RayScene(B.build_bvh(positions, triangles), lights)
+    # a real KernelScene (so that no type of this module enters a package kernel's cache) with the
+    # soup's tree and lights: first_light_hit reads nothing else
+    scene = two_light_scene()._replace(bvh=B.build_bvh(positions, triangles), lights=lights)
     origins = rng.random((4000, 3)) * 1.6 - 0.3
     targets = positions[triangles[rng.choice(chosen[:n_lights], 4000)]].mean(axis=1)
     dirs = np.where(rng.random((4000, 1)) < 0.5, targets - origins, rng.normal(size=(4000, 3)))
