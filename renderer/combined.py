@@ -71,6 +71,7 @@ _PILOT_BURN_IN = 2  # iterations before the pilot's batch means: the first ones 
 ROUND_STEP = 0.25  # a timed render advances by quarter rounds, so that its last step overshoots little
 BIAS_P = 0.001  # false-alarm probability of the ray-bundle bias test per pixel, where there is no bias
 BUNDLE_GAP = 4  # iterations dropped between pilot and main run, so the main images forget the pilot's
+BDPT_PILOT_STOP = 0.02  # BDPT samples per pixel a round below which the BDPT pilot stops early
 PILOT_CAP_BUDGET = 30.0  # seconds of budget the pilot's caps are for; a longer budget raises them in proportion
 
 
@@ -338,6 +339,19 @@ class Pilot:
 
 
 @dataclass
+class BundlePilot:
+    """What the chain's pilot measured, before BDPT's pilot (which its variances then meet)."""
+
+    var_bundles: np.ndarray  # per-iteration variance of the chain's image, pooled, before floor and factor, [H, W]
+    iterations: int
+    batches: int  # batch means of the pilot
+    paths: np.ndarray  # the pilot's image less its emission and first shot at the eye, [H, W, 3]
+    var_first_shot: np.ndarray  # _fixed_variance, [H, W]
+    var_first_shot_light: np.ndarray  # its light-sample part, [H, W]
+    cost_iteration: float  # seconds per iteration, measured
+
+
+@dataclass
 class Plan:
     """Per round: real BDPT samples per pixel and ray-bundle iterations, with the weights they imply."""
 
@@ -531,11 +545,14 @@ class CombinedRenderer:
         return round(self.pilot_spp * scale), round(self.pilot_iterations * scale)
 
     def run_pilot(self) -> Pilot:
-        """Independent BDPT images and the ray-bundle chain's first iterations; variances and costs.
+        """The ray-bundle chain's first iterations, then independent BDPT images; variances and costs.
 
         The chain is built here once (its set-up timed apart) and goes on as the main run's
         chain: the pilot's iterations are its burn-in, and :data:`BUNDLE_GAP` iterations more of
-        each of its chains separate them from the main run's average.
+        each of its chains separate them from the main run's average. With a budget and no
+        BDPT sample that every pixel must have (``min_spp`` 0), the BDPT pilot ends after two
+        batches where a plan from them gives BDPT almost nothing (:meth:`_bdpt_pays`): the
+        time of the batches it would not use goes to the main run.
         """
         seed = _stream(self.seed, _PILOT_STREAM)
         share = None if self.budget is None else 0.5 * self.pilot_share * self.budget  # seconds per technique
@@ -545,17 +562,71 @@ class CombinedRenderer:
                                           **{**self.bundle_options, "burn_in": _PILOT_BURN_IN})
         setup_seconds = time.perf_counter() - start
         start = time.perf_counter()
+        chain = self._run_bundle_pilot(share)
         mask = self._pilot_mask()
-        smooth, direct, specular, emission, smooth_splats, direct_splats, specular_splats = [], [], [], [], [], [], []
-        spp_cap, iterations_cap = self.pilot_caps()
+        batches, bdpt_cost = self._run_bdpt_pilot(seed, share, mask, chain)
+        measuring = len(batches) - len(batches) // 2 if self.reuse_pilot and len(batches) >= 3 else len(batches)
+        self.pilot = self._measure(batches, measuring, chain, mask, bdpt_cost)
+        self.pilot.seconds, self.pilot.setup_seconds = time.perf_counter() - start, setup_seconds
+        return self.pilot
+
+    def _run_bundle_pilot(self, share: float | None) -> BundlePilot:
+        """The chain's pilot: burn-in, branching, iterations in batch means, then the gap to the main run."""
+        chain = self.bundles
+        started = time.perf_counter()
+        chain.run_burn_in()
+        if self.main_chains > 1:  # the pilot measures the chains the main run goes on with
+            chain.branch(self.main_chains)
+        iterations = self.pilot_caps()[1]
+        first = chain.step()  # the pilot's first image, timed to size the pilot
+        timed = time.perf_counter()
+        if share is not None:
+            left = share - (timed - started)
+            per_iteration = (timed - started) / chain.steps
+            iterations = min(iterations, max(16, int(left / per_iteration) + 1))
+        # whole turns of the chains, and batches of whole turns (their stratification is in a batch's mean)
+        turns = -(-iterations // chain.chains)
+        iterations = turns * chain.chains
+        chain.batches = BatchMeans(chain.total.shape, batch=chain.chains * max(1, round(turns / 8)))
+        chain.batches.add(first)
+        chain.iterate(iterations - 1)
+        iteration_seconds = (time.perf_counter() - timed) / (iterations - 1)
+        var_first_shot = self._fixed_variance(chain)
+        found = BundlePilot(box_filter(chain.variance().mean(axis=2) * iterations, self.pool_bundles), iterations,
+                            chain.batches.n_batches, chain.image - self._bundle_emission() - chain.direct_part,
+                            var_first_shot,
+                            np.minimum(self._pooled_apart(chain.first_shot_light_variance()), var_first_shot),
+                            iteration_seconds)
+        # every chain burnt in, and BUNDLE_GAP more iterations of each between pilot and main run
+        gap = max(BUNDLE_GAP * chain.chains, self.bundle_options["burn_in"] * chain.chains - chain.steps)
+        for _ in range(gap):
+            chain.step()
+        chain.restart_average()  # the main run's image starts here
+        return found
+
+    def _run_bdpt_pilot(self, seed: int, share: float | None, mask: np.ndarray,
+                        chain: BundlePilot) -> tuple[list[dict[int, np.ndarray]], float]:
+        """One-sample BDPT images of the pilot's pixels, per class (camera side and splats), and the cost per sample.
+
+        As many batches as ``share`` seconds allow (``pilot_spp`` at most, at least 2); two
+        where :meth:`_bdpt_pays` says that a plan from them gives BDPT almost nothing. Two
+        batches all measure, so no image the main run reuses depends on that choice (with
+        more, the first two measure too, and the reused ones come after the choice: eq. C.6).
+        """
+        spp_cap = self.pilot_caps()[0]
         batches = spp_cap
+        may_stop = share is not None and self.min_spp == 0
         # one set of images for every batch, cleared in between: the time of the passes after
         # the first is BDPT's cost per sample as the main run pays it (a fresh set's first pass
         # also pays for touching its memory, and a pilot batch's pass is small)
         images = BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular)
-        pass_seconds = []
+        found, pass_seconds = [], []
+        start = time.perf_counter()
         for batch in range(spp_cap):
             if batch >= batches:
+                break
+            if batch == 2 and may_stop and not self._bdpt_pays(
+                    self._measure(found, 2, chain, mask, float(np.mean(pass_seconds[1:])) / int(mask.sum()))):
                 break
             images.clear()
             images.counts[:] = batch  # batch b takes sample index b of the pilot's pixels
@@ -563,22 +634,35 @@ class CombinedRenderer:
             images.add(seed, mask.ravel().astype(np.int64))
             pass_seconds.append(time.perf_counter() - started)
             images.counts[:] = mask.ravel()
-            for kind, kept, splats in ((SMOOTH, smooth, smooth_splats), (DIRECT, direct, direct_splats),
-                                       (SPECULAR, specular, specular_splats)):
-                kept.append(images.image(kind))
-                splats.append(images.splat_image(kind))
-            emission.append(images.image(EMISSION))
+            found.append({kind: (images.image(kind), images.splat_image(kind)) for kind in (SMOOTH, DIRECT, SPECULAR)}
+                         | {EMISSION: (images.image(EMISSION), None)})
             if batch == 0 and share is not None:
                 batches = min(spp_cap, max(2, int(share / (time.perf_counter() - start))))
-        bdpt_cost = float(np.mean(pass_seconds[1:])) / int(mask.sum())  # seconds per sample; 2 batches or more
-        measuring = len(smooth) - len(smooth) // 2 if self.reuse_pilot and len(smooth) >= 3 else len(smooth)
+        return found, float(np.mean(pass_seconds[1:])) / int(mask.sum())  # seconds per sample; 2 batches or more
+
+    def _bdpt_pays(self, pilot: Pilot) -> bool:
+        """Whether the plan from ``pilot`` gives BDPT at least :data:`BDPT_PILOT_STOP` samples per pixel a round."""
+        model, round_budget, _, _ = self._plan_model_of(pilot)
+        if not model.covered.any():
+            return True
+        found = solve_pixels(model, pilot.cost_bdpt, pilot.cost_iteration, round_budget, tolerance=1e-3)
+        return float(found.sampler_counts.mean()) >= BDPT_PILOT_STOP
+
+    def _measure(self, batches: list[dict[int, tuple[np.ndarray, np.ndarray | None]]], measuring: int,
+                 chain: BundlePilot, mask: np.ndarray, bdpt_cost: float) -> Pilot:
+        """The pilot's variances from the chain's pilot and the first ``measuring`` BDPT batches; the rest reused."""
+        def stacked(kind: int, part: int, chosen: slice) -> np.ndarray:
+            return np.array([batch[kind][part] for batch in batches[chosen]])
+
+        measured, reused = slice(0, measuring), slice(measuring, None)
+        smooth, direct, specular = (stacked(kind, 0, measured) for kind in (SMOOTH, DIRECT, SPECULAR))
+        smooth_splats, direct_splats, specular_splats = (stacked(kind, 1, measured) for kind in (SMOOTH, DIRECT, SPECULAR))
+        emission = stacked(EMISSION, 0, measured)
         # what the main run's BDPT part holds: the emission seen directly only for the seed weights
-        reused = [a + b + c + (e if self.weights == "seed" else 0.0)
-                  for a, b, c, e in zip(smooth[measuring:], direct[measuring:], specular[measuring:], emission[measuring:])]
-        reused_image = np.mean(reused, axis=0) if reused else np.zeros((self.height, self.width, 3))
-        smooth, direct, specular = (np.array(v[:measuring]) for v in (smooth, direct, specular))
-        smooth_splats, direct_splats, specular_splats = (np.array(v[:measuring])
-                                                         for v in (smooth_splats, direct_splats, specular_splats))
+        reused_batches = [batch[SMOOTH][0] + batch[DIRECT][0] + batch[SPECULAR][0]
+                          + (batch[EMISSION][0] if self.weights == "seed" else 0.0) for batch in batches[reused]]
+        reused_image = (np.mean(reused_batches, axis=0) if reused_batches
+                        else np.zeros((self.height, self.width, 3)))
         light_paths = float(mask.mean())
         # the plan sees the smooth and direct classes as one (step 2); the weights take them apart
         var_bdpt, var_splats, per_sample_smooth = self._class_variance(smooth + direct, smooth_splats + direct_splats,
@@ -591,48 +675,19 @@ class CombinedRenderer:
                                   - masked_pool(per_sample_smooth, mask, self.pool_specular), 0.0)
         every_class = (smooth + direct + specular).mean(axis=0)
         mean = np.stack([masked_pool(c, mask, self.pool_bdpt) for c in every_class.transpose(2, 0, 1)],
-                        axis=2) + np.mean(emission[:measuring], axis=0)
-        chain = self.bundles
-        started = time.perf_counter()
-        chain.run_burn_in()
-        if self.main_chains > 1:  # the pilot measures the chains the main run goes on with
-            chain.branch(self.main_chains)
-        iterations = iterations_cap
-        first = chain.step()  # the pilot's first image, timed to size the pilot
-        timed = time.perf_counter()
-        if share is not None:
-            left = share - (timed - started)
-            per_iteration = (timed - started) / chain.steps
-            iterations = min(iterations_cap, max(16, int(left / per_iteration) + 1))
-        # whole turns of the chains, and batches of whole turns (their stratification is in a batch's mean)
-        turns = -(-iterations // chain.chains)
-        iterations = turns * chain.chains
-        chain.batches = BatchMeans(chain.total.shape, batch=chain.chains * max(1, round(turns / 8)))
-        chain.batches.add(first)
-        chain.iterate(iterations - 1)
-        iteration_seconds = (time.perf_counter() - timed) / (iterations - 1)
-        var_bundles = box_filter(chain.variance().mean(axis=2) * iterations, self.pool_bundles)
-        var_bundles = np.maximum(var_bundles, self.bundle_floor * mean.mean(axis=2) ** 2)
-        var_first_shot = self._fixed_variance(chain)
+                        axis=2) + emission.mean(axis=0)
+        var_bundles = np.maximum(chain.var_bundles, self.bundle_floor * mean.mean(axis=2) ** 2)
         # the ray bundles' longer paths (their image less its emission and first shot) against BDPT's smooth class
-        var_bias = self._bundle_bias_squared(chain.image - self._bundle_emission() - chain.direct_part, smooth, mask,
-                                             var_bundles / iterations, chain.batches.n_batches)
+        var_bias = self._bundle_bias_squared(chain.paths, smooth, mask, var_bundles / chain.iterations, chain.batches)
         # the plan and the weights take its precision: that of a few batch means is too high on average
-        var_bundles = var_bundles * expected_variance_factor(chain.batches.n_batches - 1)
-        # every chain burnt in, and BUNDLE_GAP more iterations of each between pilot and main run
-        gap = max(BUNDLE_GAP * chain.chains, self.bundle_options["burn_in"] * chain.chains - chain.steps)
-        for _ in range(gap):
-            chain.step()
-        chain.restart_average()  # the main run's image starts here
+        var_bundles = var_bundles * expected_variance_factor(chain.batches - 1)
         cost_bdpt, cost_iteration = self.given_costs
-        var_first_shot_light = np.minimum(self._pooled_apart(chain.first_shot_light_variance()), var_first_shot)
-        self.pilot = Pilot(var_bdpt, var_specular, var_bundles, var_first_shot + var_bias, var_first_shot,
-                           var_first_shot_light, var_bias,
-                           var_smooth, var_direct, mean, smooth, direct, specular, smooth_splats, direct_splats,
-                           specular_splats, light_paths, var_splats, var_smooth_splats, var_direct_splats, mask,
-                           cost_bdpt or bdpt_cost, cost_iteration or iteration_seconds,
-                           time.perf_counter() - start, setup_seconds, reused_image, len(reused))
-        return self.pilot
+        return Pilot(var_bdpt, var_specular, var_bundles, chain.var_first_shot + var_bias, chain.var_first_shot,
+                     chain.var_first_shot_light, var_bias,
+                     var_smooth, var_direct, mean, smooth, direct, specular, smooth_splats, direct_splats,
+                     specular_splats, light_paths, var_splats, var_smooth_splats, var_direct_splats, mask,
+                     cost_bdpt or bdpt_cost, cost_iteration or chain.cost_iteration, 0.0, 0.0, reused_image,
+                     len(reused_batches))
 
     def _class_variance(self, batches: np.ndarray, splats: np.ndarray, mask: np.ndarray,
                         light_paths: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -725,17 +780,8 @@ class CombinedRenderer:
         if self.pilot is None:
             self.run_pilot()
         pilot = self.pilot
-        a, b = precisions(pilot.var_bdpt), precisions(pilot.var_bundles)
-        importance = None
-        if self.objective == "relative":
-            importance = 1.0 / (pilot.mean.mean(axis=2) ** 2 + RELMSE_EPSILON)
-        specular = np.where(np.isfinite(pilot.var_specular), pilot.var_specular, 0.0).ravel()
-        fixed = np.where(np.isfinite(pilot.var_fixed), pilot.var_fixed, 0.0).ravel()
-        q = None if importance is None else importance.ravel()
-        round_budget = pilot.cost_bdpt * self.height * self.width
-        # BDPT's splats fall with the mean count, not the pixel's own (C.1a): the model's global variance
-        splats = np.minimum(pilot.var_splats, np.where(a > 0, 1.0 / np.where(a > 0, a, 1.0), 0.0))
-        model = self._plan_model = PixelVarianceModel(a.ravel(), b.ravel(), q, specular, fixed, splats.ravel())
+        model, round_budget, importance, (a, b) = self._plan_model_of(pilot)
+        self._plan_model = model
         if not model.covered.any():  # nothing to weigh: BDPT alone, at weight 1
             self.planned = Plan(np.ones(a.shape), 0.0, 0.0, a, b)
             return self.planned
@@ -746,6 +792,21 @@ class CombinedRenderer:
             self.planned.first_shot_pairs = self._refine_first_shot(round_budget, importance)
             self.planned.refine_seconds = time.perf_counter() - started
         return self.planned
+
+    def _plan_model_of(self, pilot: Pilot) -> tuple[PixelVarianceModel, float, np.ndarray | None,
+                                                     tuple[np.ndarray, np.ndarray]]:
+        """The allocation's model (C.2) of ``pilot``, the budget of a round, the importance ``q`` and ``(a, b)``."""
+        a, b = precisions(pilot.var_bdpt), precisions(pilot.var_bundles)
+        importance = None
+        if self.objective == "relative":
+            importance = 1.0 / (pilot.mean.mean(axis=2) ** 2 + RELMSE_EPSILON)
+        specular = np.where(np.isfinite(pilot.var_specular), pilot.var_specular, 0.0).ravel()
+        fixed = np.where(np.isfinite(pilot.var_fixed), pilot.var_fixed, 0.0).ravel()
+        q = None if importance is None else importance.ravel()
+        # BDPT's splats fall with the mean count, not the pixel's own (C.1a): the model's global variance
+        splats = np.minimum(pilot.var_splats, np.where(a > 0, 1.0 / np.where(a > 0, a, 1.0), 0.0))
+        model = PixelVarianceModel(a.ravel(), b.ravel(), q, specular, fixed, splats.ravel())
+        return model, pilot.cost_bdpt * self.height * self.width, importance, (a, b)
 
     def _refine_first_shot(self, round_budget: float, importance: np.ndarray | None) -> np.ndarray:
         """Refine the first shot at the eye where that pays; returns the pairs per pixel [H, W].

@@ -440,6 +440,17 @@ def test_the_first_shot_at_the_eye_is_refined_where_the_time_left_pays_for_it(mi
         assert np.all(engine.bundles.first_shot_pairs == 8) and engine.plan().first_shot_pairs is None
 
 
+def test_the_bdpt_pilot_stops_at_two_batches_where_the_plan_would_give_bdpt_nothing(diffuse_furnace):
+    """With BDPT far dearer than an iteration the plan gives it nothing: two batches, all measuring, none
+    reused. With BDPT cheap, or with a BDPT sample every pixel must have, the pilot takes its four."""
+    options = dict(SMALL, budget=30.0)
+    for cost_bdpt, min_spp, batches, reused in ((1.0, 0, 2, 0), (1e-9, 0, 2, 2), (1.0, 1, 2, 2)):
+        engine = CombinedRenderer(diffuse_furnace, cost_bdpt=cost_bdpt, cost_iteration=1e-6, min_spp=min_spp,
+                                  **options)
+        pilot = engine.run_pilot()
+        assert (pilot.smooth_batches.shape[0], pilot.reused_samples) == (batches, reused)
+
+
 def test_the_main_runs_chains_branch_from_the_pilots_one(diffuse_furnace):
     engine = CombinedRenderer(diffuse_furnace, chains=2, **SMALL)
     engine.run_pilot()
