@@ -2,9 +2,10 @@
 
 The seed's section 7, in four steps:
 
-1. **Pilot** (its own seeds, so the weights do not depend on the main run): ``pilot_spp``
-   independent BDPT images on every ``pilot_stride``-th row and column, and the first
-   iterations of the ray-bundle chain, with batch means. They give per pixel the per-sample
+1. **Pilot** (its own seeds, so the weights do not depend on the main run): the first
+   iterations of the ray-bundle chain, with batch means, then ``pilot_spp`` independent BDPT
+   images on every ``pilot_stride``-th row and column (two, with a budget, where a plan from
+   two gives BDPT almost nothing and no pixel needs a BDPT sample). They give per pixel the per-sample
    variances of BDPT's smooth and direct classes ``var_b`` (together for the plan, apart for
    the weights) and of what its specular class adds ``var_d``, the per-iteration variance
    ``var_r`` of the ray bundles (iterations are correlated: ``var_r = M x`` the batch-mean variance of the mean), and the costs ``c_b``
