@@ -4,8 +4,13 @@ A uniform global direction finds a small lamp rarely, so the iteration's direct 
 arrives as rare spikes. The first shot (docs/raybundle.md, *First shot*) computes it once
 by sampling the lights instead and lets the iteration transport only what is reflected
 after the first bounce. Each *pair* of samples is one light sample (a point on the lights,
-shadow ray) and one cosine-weighted direction (a ray that may find a light), weighted as
-draws of their half-and-half mixture (:func:`_direct_sample`):
+shadow ray: :func:`_light_sample_ray`) and one cosine-weighted direction (a ray that may find a
+light: :func:`_cosine_sample`), weighted as draws of their half-and-half mixture: with
+``pdf_w = (p_light + p_cos) / 2``, ``mean Le g / pdf_w`` over equally many samples of each is
+the balance heuristic's estimate of ``int Le g dw``, which unlike light sampling alone keeps
+a finite variance near the creases of a room, where ``1 / p_light`` has no bound. The light
+samples' shadow rays of a few pairs go through the tree together, as a packet
+(:func:`renderer.kernels.packet.packet_any_hit`, which answers each as ``any_hit`` would).
 
 * :func:`eye_first_shot` -- at every fixed primary hit, ``M`` pairs give the reflected
   direct radiance towards the eye (sharp shadows) and the direct parts of the incoming
@@ -34,13 +39,14 @@ from renderer.scene.model import DIFFUSE
 
 from . import vec
 from .bsdf import bsdf_eval, cosine_hemisphere, lambertian_eval
-from .bvh import any_hit, new_stack
+from .bvh import new_stack
 from .data import KernelScene
 from .frame import frame_from_normal, to_local, to_world
 from .geometry import offset_origin, sample_triangle_barycentrics, surface_point
 from .jit import jit, jit_noalloc, parallel_jit
 from .lattice import lattice_patch
 from .lights import emitted, first_light_hit, light_pdf_a, sample_light_point
+from .packet import LANES, clear_lane, new_packet, packet_any_hit, set_ray
 from .rng import sample_key, uniform
 
 TWO_PI = 2.0 * math.pi
@@ -50,6 +56,8 @@ _PHI3 = 1.2207440845522950
 _ALPHA = (1.0 / _PHI3, 1.0 / _PHI3**2, 1.0 / _PHI3**3)
 _EYE_STREAM = 2**41  # the "pixel" offset of the first shot's random numbers at the eye
 _PATCH_STREAM = 2**42  # ... and at the patches
+_EYE_BLOCKS = 256  # blocks of eye samples the threads share out (each with its own scratch)
+_PATCH_BLOCKS = 256  # ... and of patches
 
 
 @jit_noalloc
@@ -63,7 +71,7 @@ def _spread(k, s0, s1, s2):
 
 @jit_noalloc
 def _cosine_pdf_w(n_g, two_sided, w):
-    """Density of :func:`_direct_sample`'s cosine technique: about ``n_g`` (both sides if two-sided)."""
+    """Density of the cosine technique: about ``n_g`` (both sides if two-sided)."""
     c = vec.dot(n_g, w)
     if two_sided:
         return abs(c) / TWO_PI
@@ -81,41 +89,46 @@ def _light_pdf_w(scene, tri, x, p, n_g_light):
 
 
 @jit_noalloc
-def _direct_sample(scene, x, n_g, two_sided, technique, u0, u1, u2, stack):
-    """One sample of the direct light at ``x``: ``(w, Le, pdf_w)`` from the mixture of two techniques.
+def _light_sample_ray(scene, x, n_g, two_sided, u0, u1, u2):
+    """A point on the lights (by power, then area) seen from ``x``, up to its shadow ray.
 
-    ``technique`` 0 picks a point on the lights (by power, then area), 1 a cosine-weighted
-    direction about ``n_g`` (a uniform ``u0`` chooses the side of a two-sided surface).
-    ``pdf_w = (p_light + p_cos) / 2`` is the density of the half-and-half mixture, so
-    ``mean Le g / pdf_w`` over equally many samples of each technique is the balance
-    heuristic's estimate of ``int Le g dw``: unlike light sampling alone, it keeps a finite
-    variance near the creases of a room, where ``1 / p_light`` has no bound. ``Le`` is zero
-    when the sample is shadowed or finds no light; ``pdf_w = 0`` when it carries nothing.
+    Returns ``(w, Le, pdf_w, origin, direction, t_max)``: the sample as it is when the shadow
+    ray ``origin + t direction``, t in (0, t_max), is clear (``Le`` is zero when it is not);
+    ``pdf_w`` is the mixture's, 0 when the sample carries nothing, and then there is no shadow
+    ray to trace.
     """
     black = (0.0, 0.0, 0.0)
     mesh = scene.mesh
-    if technique == 0:
-        tri, lp, ln_g, ln_s, pdf_a = sample_light_point(scene, u0, u1, u2)
-        if tri < 0 or pdf_a <= 0.0:
-            return black, black, 0.0
-        to_light = vec.sub(lp, x)
-        dist2 = vec.dot(to_light, to_light)
-        if dist2 <= 0.0:
-            return black, black, 0.0
-        w = vec.scale(to_light, 1.0 / math.sqrt(dist2))
-        le = emitted(scene.emitters.radiance, mesh.emitter[tri], ln_s, vec.neg(w))
-        p_light = _light_pdf_w(scene, tri, x, lp, ln_g)
-        if vec.is_black(le) or p_light <= 0.0 or vec.dot(n_g, w) == 0.0:
-            return black, black, 0.0
-        origin = offset_origin(x, n_g, w)
-        segment = vec.sub(offset_origin(lp, ln_g, vec.neg(w)), origin)
-        length = vec.length(segment)
-        if length <= 0.0:
-            return black, black, 0.0
-        pdf = 0.5 * (p_light + _cosine_pdf_w(n_g, two_sided, w))
-        if any_hit(scene.bvh, origin, vec.scale(segment, 1.0 / length), 0.0, length * (1.0 - _SHADOW_EPS), stack):
-            return w, black, pdf
-        return w, le, pdf
+    tri, lp, ln_g, ln_s, pdf_a = sample_light_point(scene, u0, u1, u2)
+    if tri < 0 or pdf_a <= 0.0:
+        return black, black, 0.0, x, black, 0.0
+    to_light = vec.sub(lp, x)
+    dist2 = vec.dot(to_light, to_light)
+    if dist2 <= 0.0:
+        return black, black, 0.0, x, black, 0.0
+    w = vec.scale(to_light, 1.0 / math.sqrt(dist2))
+    le = emitted(scene.emitters.radiance, mesh.emitter[tri], ln_s, vec.neg(w))
+    p_light = _light_pdf_w(scene, tri, x, lp, ln_g)
+    if vec.is_black(le) or p_light <= 0.0 or vec.dot(n_g, w) == 0.0:
+        return black, black, 0.0, x, black, 0.0
+    origin = offset_origin(x, n_g, w)
+    segment = vec.sub(offset_origin(lp, ln_g, vec.neg(w)), origin)
+    length = vec.length(segment)
+    if length <= 0.0:
+        return black, black, 0.0, x, black, 0.0
+    pdf = 0.5 * (p_light + _cosine_pdf_w(n_g, two_sided, w))
+    return w, le, pdf, origin, vec.scale(segment, 1.0 / length), length * (1.0 - _SHADOW_EPS)
+
+
+@jit_noalloc
+def _cosine_sample(scene, x, n_g, two_sided, u0, u1, u2, stack):
+    """A cosine-weighted direction about ``n_g`` and the light it finds first: ``(w, Le, pdf_w)``.
+
+    A uniform ``u0`` chooses the side of a two-sided surface; ``Le`` is zero when the ray
+    finds no light, ``pdf_w`` the mixture's (0 when the sample carries nothing).
+    """
+    black = (0.0, 0.0, 0.0)
+    mesh = scene.mesh
     local = cosine_hemisphere(u1, u2)
     normal = n_g
     if two_sided and u0 < 0.5:
@@ -162,16 +175,21 @@ def eye_first_shot(scene, eye, rows, done, total, seed, radiance, incoming_rw, i
 @parallel_jit
 def _eye_first_shot_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, eye, rows, done,
                              total, seed, radiance, incoming_rw, incoming_rb, moment):
-    for i in prange(rows.shape[0]):
+    n_rows = rows.shape[0]
+    n_blocks = min(n_rows, _EYE_BLOCKS)
+    for b in prange(n_blocks):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        stack = new_stack()
-        _eye_sample_first_shot(scene, eye, done, total, seed, rows[i], stack, radiance, incoming_rw, incoming_rb,
-                               moment)
+        stack, shadow = new_stack(), new_packet()
+        light = np.zeros((LANES, 7))  # per lane: w, Le, pdf_w of a light sample (its ray is in ``shadow``)
+        for i in range(b * n_rows // n_blocks, (b + 1) * n_rows // n_blocks):
+            _eye_sample_first_shot(scene, eye, done, total, seed, rows[i], stack, shadow, light, radiance,
+                                   incoming_rw, incoming_rb, moment)
 
 
 @jit
-def _eye_sample_first_shot(scene, eye, done, total, seed, s, stack, radiance, incoming_rw, incoming_rb, moment):
-    """Row ``s`` of :func:`eye_first_shot`."""
+def _eye_sample_first_shot(scene, eye, done, total, seed, s, stack, shadow, light, radiance, incoming_rw, incoming_rb,
+                           moment):
+    """Row ``s`` of :func:`eye_first_shot`; ``shadow`` and ``light`` are scratch (a packet, its lanes' samples)."""
     if done == 0:
         moment[s] = 0.0
         for c in range(3):
@@ -193,17 +211,40 @@ def _eye_sample_first_shot(scene, eye, done, total, seed, s, stack, radiance, in
     second = moment[s] * kept
     squared = vec.scale(vec.row(incoming_rb, s), kept)
     side_normal = n_g if side == 0 else vec.neg(n_g)
-    for k in range(2 * done, 2 * total):
-        u0, u1, u2 = _spread(k // 2, s0, s1, s2)
-        w, le, pdf_w = _direct_sample(scene, x, side_normal, False, k % 2, u0, u1, u2, stack)
-        if pdf_w <= 0.0 or not _on_side(n_g, side, w):
-            continue
-        wo = to_local(frame, w)
-        f = bsdf_eval(scene.materials, m, wi, wo)
-        value = vec.scale(vec.mul(f, le), abs(wo[2]) / pdf_w)
-        rad = vec.add(rad, value)
-        second += ((value[0] + value[1] + value[2]) / 3.0) ** 2
-        squared = vec.add(squared, vec.scale(vec.mul(le, le), 1.0 / pdf_w))
+    for first in range(done, total, LANES):  # LANES pairs at a time: their light samples' shadow rays as a packet
+        last = min(first + LANES, total)
+        n_rays = 0
+        for lane in range(LANES):
+            clear_lane(shadow, lane)
+            light[lane, 6] = 0.0
+            if first + lane < last:
+                u0, u1, u2 = _spread(first + lane, s0, s1, s2)
+                w, le, pdf_w, origin, direction, t_max = _light_sample_ray(scene, x, side_normal, False, u0, u1, u2)
+                if pdf_w > 0.0:
+                    set_ray(shadow, lane, origin, direction, t_max)
+                    n_rays += 1
+                    for c in range(3):
+                        light[lane, c], light[lane, 3 + c] = w[c], le[c]
+                    light[lane, 6] = pdf_w
+        if n_rays > 0:
+            packet_any_hit(scene.bvh, shadow, stack)
+        for k in range(2 * first, 2 * last):  # in the order of the pairs, so the sums are those of one at a time
+            lane = k // 2 - first
+            if k % 2 == 0:
+                pdf_w = light[lane, 6]
+                w = (light[lane, 0], light[lane, 1], light[lane, 2])
+                le = (0.0, 0.0, 0.0) if shadow.best_j[lane] >= 0 else (light[lane, 3], light[lane, 4], light[lane, 5])
+            else:
+                u0, u1, u2 = _spread(k // 2, s0, s1, s2)
+                w, le, pdf_w = _cosine_sample(scene, x, side_normal, False, u0, u1, u2, stack)
+            if pdf_w <= 0.0 or not _on_side(n_g, side, w):
+                continue
+            wo = to_local(frame, w)
+            f = bsdf_eval(scene.materials, m, wi, wo)
+            value = vec.scale(vec.mul(f, le), abs(wo[2]) / pdf_w)
+            rad = vec.add(rad, value)
+            second += ((value[0] + value[1] + value[2]) / 3.0) ** 2
+            squared = vec.add(squared, vec.scale(vec.mul(le, le), 1.0 / pdf_w))
     moment[s] = second / (2 * total)
     for c in range(3):
         radiance[s, c] = rad[c] / (2 * total)
@@ -239,18 +280,21 @@ def patch_first_shot(mesh, materials, emitters, bvh, lights, camera, max_depth, 
 
     Sample ``k`` of patch ``p`` starts at a point uniform on the patch (stratified) and
     stores its direction, ``Le / pdf_w`` (zero when shadowed) and ``pdf_w`` (zero when it
-    carries nothing). Scene given flat, as numba's parallel loops need.
+    carries nothing). The light samples' shadow rays of ``LANES`` pairs go through the tree
+    as a packet. Scene given flat, as numba's parallel loops need.
     """
-    for p in prange(direction.shape[0]):
+    n_patches = direction.shape[0]
+    n_blocks = min(n_patches, _PATCH_BLOCKS)
+    for b in prange(n_blocks):
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
-        stack = new_stack()
-        # np.int64: the prange index is uint64 in the parallel code, and the callee would compile twice
-        _patch_samples(scene, bundle, seed, np.int64(p), stack, direction, le_over_pdf, pdf_w)
+        stack, shadow = new_stack(), new_packet()
+        for p in range(b * n_patches // n_blocks, (b + 1) * n_patches // n_blocks):
+            _patch_samples(scene, bundle, seed, p, stack, shadow, direction, le_over_pdf, pdf_w)
 
 
 @jit
-def _patch_samples(scene, bundle, seed, p, stack, direction, le_over_pdf, pdf_w):
-    """Row ``p`` of :func:`patch_first_shot`."""
+def _patch_samples(scene, bundle, seed, p, stack, shadow, direction, le_over_pdf, pdf_w):
+    """Row ``p`` of :func:`patch_first_shot`; ``shadow`` is a scratch packet."""
     mesh = scene.mesh
     tri = bundle.patch_triangle[p]
     n = bundle.tri_n[tri]
@@ -259,18 +303,34 @@ def _patch_samples(scene, bundle, seed, p, stack, direction, le_over_pdf, pdf_w)
     s0, s1, s2, s3, s4 = uniform(key, 0), uniform(key, 1), uniform(key, 2), uniform(key, 3), uniform(key, 4)
     two_sided = scene.materials.twosided[mesh.material[tri]] == 1
     n_samples = direction.shape[1]
-    for k in range(n_samples):
-        u0, u1, u2 = _spread(k // 2, s0, s1, s2)
-        # the point on the patch: stratified in its own two dimensions (k / K and a second shift)
-        v1 = (k + s3) / n_samples
-        v2 = s4 + k * _ALPHA[0]
-        b1, b2 = _point_in_patch(n, i, j, down, v1, v2 - math.floor(v2))
-        x, n_g, _ = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
-        w, le, pdf = _direct_sample(scene, x, n_g, two_sided, k % 2, u0, u1, u2, stack)
-        for c in range(3):
-            direction[p, k, c] = w[c]
-            le_over_pdf[p, k, c] = le[c] / pdf if pdf > 0.0 else 0.0
-        pdf_w[p, k] = pdf
+    for first in range(0, n_samples, 2 * LANES):  # LANES pairs at a time
+        n_rays = 0
+        for lane in range(LANES):
+            clear_lane(shadow, lane)
+        for k in range(first, min(first + 2 * LANES, n_samples)):
+            u0, u1, u2 = _spread(k // 2, s0, s1, s2)
+            # the point on the patch: stratified in its own two dimensions (k / K and a second shift)
+            v1 = (k + s3) / n_samples
+            v2 = s4 + k * _ALPHA[0]
+            b1, b2 = _point_in_patch(n, i, j, down, v1, v2 - math.floor(v2))
+            x, n_g, _ = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
+            if k % 2 == 0:
+                w, le, pdf, origin, d, t_max = _light_sample_ray(scene, x, n_g, two_sided, u0, u1, u2)
+                if pdf > 0.0:
+                    set_ray(shadow, (k - first) // 2, origin, d, t_max)
+                    n_rays += 1
+            else:
+                w, le, pdf = _cosine_sample(scene, x, n_g, two_sided, u0, u1, u2, stack)
+            for c in range(3):
+                direction[p, k, c] = w[c]
+                le_over_pdf[p, k, c] = le[c] / pdf if pdf > 0.0 else 0.0
+            pdf_w[p, k] = pdf
+        if n_rays > 0:  # the shadowed light samples carry nothing
+            packet_any_hit(scene.bvh, shadow, stack)
+            for lane in range(LANES):
+                if shadow.best_j[lane] >= 0:
+                    for c in range(3):
+                        le_over_pdf[p, first + 2 * lane, c] = 0.0
 
 
 @jit_noalloc

@@ -11,7 +11,10 @@ import pytest
 from scipy import stats
 
 from renderer.bench.raybundle import downsampled
+from renderer.kernels import firstshot
+from renderer.kernels.bvh import any_hit, new_stack
 from renderer.kernels.data import prepare_scene
+from renderer.kernels.geometry import surface_point
 from renderer.kernels.raybundle import (
     accumulate_frame,
     bundle_gather,
@@ -22,7 +25,10 @@ from renderer.kernels.raybundle import (
     sobol_2,
     transfer_line,
 )
-from renderer.raybundle import GATHERS, BatchMeans, RayBundleIteration, iteration_direction
+from renderer.kernels.rng import sample_key, uniform
+from renderer.patches import subdivide
+from renderer.raybundle import (GATHERS, BatchMeans, RayBundleIteration, bundle_data, eye_samples, iteration_direction,
+                                patch_light_samples, refine_first_shot)
 from renderer.scene.builtin import load_builtin, reference
 from renderer.scene.model import ROUGH_CONDUCTOR
 from tests.renderer.handmade import blend, diffuse, materials, rough
@@ -578,3 +584,70 @@ def test_a_mesh_finer_than_the_default_patch_count_keeps_a_patch_per_triangle(mo
     assert engine.patches.n_patches >= n_triangles
     with pytest.raises(ValueError, match=f"patches: expected at least one patch per triangle \\({n_triangles}"):
         RayBundleIteration(kernel_scene, patches=n_triangles - 1, lines=2)
+
+
+@numba.njit(cache=False)
+def _patch_shot_one_ray_at_a_time(scene, bundle, seed, direction, le_over_pdf, pdf_w):
+    """:func:`renderer.kernels.firstshot.patch_first_shot` with every shadow ray traced alone (``bvh.any_hit``)."""
+    stack = new_stack()
+    mesh = scene.mesh
+    n_samples = direction.shape[1]
+    for p in range(direction.shape[0]):
+        tri = bundle.patch_triangle[p]
+        n = bundle.tri_n[tri]
+        i, j, down = firstshot._patch_cell(n, p - bundle.tri_patch_offset[tri])
+        key = sample_key(seed, firstshot._PATCH_STREAM + p, 0)
+        s0, s1, s2, s3, s4 = uniform(key, 0), uniform(key, 1), uniform(key, 2), uniform(key, 3), uniform(key, 4)
+        two_sided = scene.materials.twosided[mesh.material[tri]] == 1
+        for k in range(n_samples):
+            u0, u1, u2 = firstshot._spread(k // 2, s0, s1, s2)
+            v2 = s4 + k * firstshot._ALPHA[0]
+            b1, b2 = firstshot._point_in_patch(n, i, j, down, (k + s3) / n_samples, v2 - math.floor(v2))
+            x, n_g, _ = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
+            if k % 2 == 0:
+                w, le, pdf, origin, d, t_max = firstshot._light_sample_ray(scene, x, n_g, two_sided, u0, u1, u2)
+                if pdf > 0.0 and any_hit(scene.bvh, origin, d, 0.0, t_max, stack):
+                    le = (0.0, 0.0, 0.0)
+            else:
+                w, le, pdf = firstshot._cosine_sample(scene, x, n_g, two_sided, u0, u1, u2, stack)
+            for c in range(3):
+                direction[p, k, c] = w[c]
+                le_over_pdf[p, k, c] = le[c] / pdf if pdf > 0.0 else 0.0
+            pdf_w[p, k] = pdf
+
+
+@pytest.mark.parametrize("pairs", [16, 6])
+def test_patch_first_shot_packets_answer_as_rays_traced_alone(pairs):
+    """The light samples' shadow rays go through the tree four at a time; each answer is a lone ray's.
+
+    cornell-box: the boxes shadow part of the floor and walls, so both answers occur. 6
+    pairs leave the last packet two lanes without a ray.
+    """
+    kernel_scene = prepare_scene(load_builtin("cornell-box"))[0]
+    bundle = bundle_data(kernel_scene, subdivide(kernel_scene.mesh, target_patches=600))
+    samples = patch_light_samples(kernel_scene, bundle, pairs, 7)
+    expected = tuple(np.zeros_like(a) for a in samples[:3])
+    _patch_shot_one_ray_at_a_time(kernel_scene, bundle, np.uint64(7), *expected)
+    for got, want in zip(samples[:3], expected):
+        np.testing.assert_array_equal(got, want)
+    lit = expected[2][:, ::2] > 0.0
+    shadowed = lit & (expected[1][:, ::2].max(axis=2) == 0.0)
+    assert 0.05 < shadowed.sum() / lit.sum() < 0.95
+
+
+def test_eye_first_shot_packets_do_not_depend_on_which_pairs_share_one():
+    """Four pairs at once (one packet of four shadow rays) against one pair a call (packets of one lane).
+
+    The sums differ only by their rescaling between calls.
+    """
+    kernel_scene = prepare_scene(load_builtin("cornell-box"))[0]
+    bundle = bundle_data(kernel_scene, subdivide(kernel_scene.mesh, target_patches=600))
+    at_once, one_by_one = (eye_samples(kernel_scene, bundle, 1, 5) for _ in range(2))
+    rows = np.arange(0, at_once.patch.shape[0], 37)
+    refine_first_shot(kernel_scene, at_once, rows, 0, 4, 5)
+    for done in range(4):
+        refine_first_shot(kernel_scene, one_by_one, rows, done, done + 1, 5)
+    for name in ("direct", "direct_rw", "direct_rb", "direct_moment"):
+        np.testing.assert_allclose(getattr(one_by_one, name)[rows], getattr(at_once, name)[rows], rtol=1e-12,
+                                   atol=1e-15)
+    assert np.count_nonzero(at_once.direct[rows].max(axis=1) > 0.0) > 0.5 * rows.size
