@@ -41,7 +41,7 @@ from .bdpt_mis import mis_weight
 from .bdpt_walk import (DELTA, F_COS, MAT, MAX_VERTICES, N_FIELDS, PDF_FWD, TRI, area_density, camera_nee_dims, camera_subpath,
                         geometric_normal, incoming, light_subpath, material, new_subpath, position,
                         shading_normal, throughput)
-from .bsdf import bsdf_eval, bsdf_pdf, has_nondelta
+from .bsdf import bsdf_eval, bsdf_eval_pdf, bsdf_pdf, has_nondelta
 from .bvh import any_hit, new_stack
 from .camera import camera_importance, camera_pdf_w, camera_project
 from .data import KernelScene
@@ -123,39 +123,40 @@ def hit_emitter(scene, cam, t, light, ratios, ones, tag, param):
 
 @jit_noalloc
 def next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param):
-    """Strategy (1, t): a light point connected to camera vertex ``t - 1``; ``(value, weight, rays, w_z)``.
+    """Strategy (1, t): a light point connected to camera vertex ``t - 1``; ``(value, weight, rays, w_z, f)``.
 
-    ``w_z`` is the photon-reflection density ``f |cos|`` of the camera vertex towards the light.
+    ``w_z`` is the photon-reflection density ``f |cos|`` of the camera vertex towards the light,
+    ``f`` its BSDF value there (the combined renderer splits the estimate by its lobes).
     """
     mats = scene.materials
     z = t - 1
     m = material(cam, z)
     if not has_nondelta(mats, m):
-        return _BLACK, 0.0, 0, 0.0
+        return _BLACK, 0.0, 0, 0.0, _BLACK
     base = camera_nee_dims(z)
     tri, lp, ln_g, ln_s, pdf_a = sample_light_point(scene, uniform(key, base), uniform(key, base + 1),
                                                     uniform(key, base + 2))
     if tri < 0 or not pdf_a > 0.0:
-        return _BLACK, 0.0, 0, 0.0
+        return _BLACK, 0.0, 0, 0.0, _BLACK
     zp = position(cam, z)
     to_light = vec.sub(lp, zp)
     dist2 = vec.dot(to_light, to_light)
     if dist2 <= 0.0:
-        return _BLACK, 0.0, 0, 0.0
+        return _BLACK, 0.0, 0, 0.0, _BLACK
     wl = vec.scale(to_light, 1.0 / math.sqrt(dist2))
     le = emitted(scene.emitters.radiance, scene.mesh.emitter[tri], ln_s, vec.neg(wl))
     if vec.is_black(le):
-        return _BLACK, 0.0, 0, 0.0
+        return _BLACK, 0.0, 0, 0.0, _BLACK
     wi_local = local_direction(cam, z, incoming(cam, z))
     wo_local = local_direction(cam, z, wl)
-    f = bsdf_eval(mats, m, wi_local, wo_local)
+    f, pdf_w = bsdf_eval_pdf(mats, m, wi_local, wo_local)
     if vec.is_black(f):
-        return _BLACK, 0.0, 0, 0.0
+        return _BLACK, 0.0, 0, 0.0, _BLACK
     g = abs(wo_local[2]) * abs(vec.dot(ln_g, wl)) / dist2
     if g <= 0.0:
-        return _BLACK, 0.0, 0, 0.0
+        return _BLACK, 0.0, 0, 0.0, _BLACK
     if not _visible(scene, zp, geometric_normal(cam, z), lp, ln_g, stack):
-        return _BLACK, 0.0, 1, 0.0
+        return _BLACK, 0.0, 1, 0.0, _BLACK
     value = vec.scale(vec.mul(vec.mul(throughput(cam, z), f), le), g / pdf_a)
     # the light point as vertex 0 of a one-vertex light subpath
     for c in range(3):
@@ -166,24 +167,27 @@ def next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param):
     nee[0, DELTA] = 0.0
     nee[0, MAT] = scene.mesh.material[tri]
     nee[0, TRI] = tri
-    y_rev_last = area_density(bsdf_pdf(mats, m, wi_local, wo_local), zp, lp, ln_g)
+    y_rev_last = area_density(pdf_w, zp, lp, ln_g)
     z_rev_last = area_density(emission_pdf_w(ln_s, vec.neg(wl)), lp, zp, geometric_normal(cam, z))
     z_rev_prev = _rev_at_previous(mats, cam, z, wl) if t >= 3 else 0.0
     weight = mis_weight(mats, scene.rr_depth, cam, nee, 1, t, z_rev_last, z_rev_prev, y_rev_last, 0.0,
                         ratios, ones, tag, param)
-    return value, weight, 1, rgb_mean(f) * abs(wo_local[2])
+    return value, weight, 1, rgb_mean(f) * abs(wo_local[2]), f
 
 
 @jit_noalloc
 def to_camera(scene, light, s, cam, stack, ratios, ones, tag, param, light_only):
-    """Strategy (s, 1): light vertex ``s - 1`` seen by the camera; ``(value, weight, row, col, rays)``."""
+    """Strategy (s, 1): light vertex ``s - 1`` seen by the camera; ``(value, weight, row, col, rays, f)``.
+
+    ``f`` is the BSDF value at the light vertex towards the camera (the emitted radiance for ``s = 1``).
+    """
     mats = scene.materials
     y = s - 1
     camera = scene.camera
     yp = position(light, y)
     ok, row, col, d, distance = camera_project(camera, yp)
     if not ok:
-        return _BLACK, 0.0, -1, -1, 0
+        return _BLACK, 0.0, -1, -1, 0, _BLACK
     to_camera = vec.neg(d)
     y_n_g = geometric_normal(light, y)
     if s == 1:
@@ -192,67 +196,68 @@ def to_camera(scene, light, s, cam, stack, ratios, ones, tag, param, light_only)
     else:
         m = material(light, y)
         if not has_nondelta(mats, m):
-            return _BLACK, 0.0, -1, -1, 0
+            return _BLACK, 0.0, -1, -1, 0, _BLACK
         f = bsdf_eval(mats, m, local_direction(light, y, incoming(light, y)), local_direction(light, y, to_camera))
     if vec.is_black(f):
-        return _BLACK, 0.0, -1, -1, 0
+        return _BLACK, 0.0, -1, -1, 0, _BLACK
     cos_camera = vec.dot(d, vec.row(camera.frame, 3))
     importance = camera_importance(camera, d) * cos_camera * abs(vec.dot(y_n_g, d)) / (distance * distance)
     if not importance > 0.0:
-        return _BLACK, 0.0, -1, -1, 0
+        return _BLACK, 0.0, -1, -1, 0, _BLACK
     eye = vec.row(camera.frame, 0)
     target = offset_origin(yp, y_n_g, to_camera)
     segment = vec.sub(eye, target)
     length = vec.length(segment)
     if any_hit(scene.bvh, target, vec.scale(segment, 1.0 / length), 0.0, length * (1.0 - _SHADOW_EPS), stack):
-        return _BLACK, 0.0, -1, -1, 1
+        return _BLACK, 0.0, -1, -1, 1, _BLACK
     value = vec.scale(vec.mul(throughput(light, y), f), importance)
     if light_only:
-        return value, 1.0, row, col, 1
+        return value, 1.0, row, col, 1, f
     y_rev_last = area_density(camera_pdf_w(camera, d), eye, yp, y_n_g)
     y_rev_prev = _rev_at_previous(mats, light, y, to_camera) if s >= 2 else 0.0
     weight = mis_weight(mats, scene.rr_depth, cam, light, s, 1, 0.0, 0.0, y_rev_last, y_rev_prev,
                         ratios, ones, tag, param)
-    return value, weight, row, col, 1
+    return value, weight, row, col, 1, f
 
 
 @jit_noalloc
 def connect(scene, light, s, cam, t, stack, ratios, ones, tag, param):
-    """Strategy (s >= 2, t >= 2): join ``light[s-1]`` and ``cam[t-1]``; ``(value, weight, rays, w_zy)``.
+    """Strategy (s >= 2, t >= 2): join ``light[s-1]`` and ``cam[t-1]``; ``(value, weight, rays, w_zy, f_y)``.
 
-    ``w_zy`` is the product of both end points' photon-reflection densities ``f |cos|`` towards the light.
+    ``w_zy`` is the product of both end points' photon-reflection densities ``f |cos|`` towards the light,
+    ``f_y`` the BSDF value at the light vertex (the combined renderer splits the estimate by its lobes).
     """
     mats = scene.materials
     y, z = s - 1, t - 1
     my, mz = material(light, y), material(cam, z)
     if not (has_nondelta(mats, my) and has_nondelta(mats, mz)):
-        return _BLACK, 0.0, 0, 0.0
+        return _BLACK, 0.0, 0, 0.0, _BLACK
     yp, zp = position(light, y), position(cam, z)
     to_y = vec.sub(yp, zp)
     dist2 = vec.dot(to_y, to_y)
     if dist2 <= 0.0:
-        return _BLACK, 0.0, 0, 0.0
+        return _BLACK, 0.0, 0, 0.0, _BLACK
     w = vec.scale(to_y, 1.0 / math.sqrt(dist2))  # from z towards y
     z_wi, z_wo = local_direction(cam, z, incoming(cam, z)), local_direction(cam, z, w)
     y_wi, y_wo = local_direction(light, y, incoming(light, y)), local_direction(light, y, vec.neg(w))
-    f_z = bsdf_eval(mats, mz, z_wi, z_wo)
-    f_y = bsdf_eval(mats, my, y_wi, y_wo)
+    f_z, pdf_z = bsdf_eval_pdf(mats, mz, z_wi, z_wo)
+    f_y, pdf_y = bsdf_eval_pdf(mats, my, y_wi, y_wo)
     if vec.is_black(f_z) or vec.is_black(f_y):
-        return _BLACK, 0.0, 0, 0.0
+        return _BLACK, 0.0, 0, 0.0, _BLACK
     y_n_g, z_n_g = geometric_normal(light, y), geometric_normal(cam, z)
     g = abs(z_wo[2]) * abs(vec.dot(y_n_g, w)) / dist2
     if g <= 0.0:
-        return _BLACK, 0.0, 0, 0.0
+        return _BLACK, 0.0, 0, 0.0, _BLACK
     if not _visible(scene, zp, z_n_g, yp, y_n_g, stack):
-        return _BLACK, 0.0, 1, 0.0
+        return _BLACK, 0.0, 1, 0.0, _BLACK
     value = vec.scale(vec.mul(vec.mul(throughput(cam, z), f_z), vec.mul(f_y, throughput(light, y))), g)
-    z_rev_last = area_density(bsdf_pdf(mats, my, y_wi, y_wo), yp, zp, z_n_g)
+    z_rev_last = area_density(pdf_y, yp, zp, z_n_g)
     z_rev_prev = _rev_at_previous(mats, cam, z, w) if t >= 3 else 0.0
-    y_rev_last = area_density(bsdf_pdf(mats, mz, z_wi, z_wo), zp, yp, y_n_g)
+    y_rev_last = area_density(pdf_z, zp, yp, y_n_g)
     y_rev_prev = _rev_at_previous(mats, light, y, vec.neg(w))
     weight = mis_weight(mats, scene.rr_depth, cam, light, s, t, z_rev_last, z_rev_prev, y_rev_last, y_rev_prev,
                         ratios, ones, tag, param)
-    return value, weight, 1, rgb_mean(f_z) * abs(z_wo[2]) * rgb_mean(f_y) * abs(y_wi[2])
+    return value, weight, 1, rgb_mean(f_z) * abs(z_wo[2]) * rgb_mean(f_y) * abs(y_wi[2]), f_y
 
 
 @jit_inline
@@ -322,8 +327,8 @@ def trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag
             if depth < 1 or (max_depth >= 0 and depth > max_depth):
                 continue
             if t == 1:
-                value, weight, r, c, traced = to_camera(scene, light, s, cam, stack, ratios, ones, tag, param,
-                                                         light_only)
+                value, weight, r, c, traced, _ = to_camera(scene, light, s, cam, stack, ratios, ones, tag, param,
+                                                            light_only)
                 rays += traced
                 if weight <= 0.0:
                     continue
@@ -341,12 +346,12 @@ def trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag
                 value, weight = hit_emitter(scene, cam, t, light, ratios, ones, tag, param)
                 end_density = 1.0
             elif s == 1:
-                value, weight, traced, end_density = next_event(scene, cam, t, nee, key, stack, ratios, ones, tag,
-                                                                 param)
+                value, weight, traced, end_density, _ = next_event(scene, cam, t, nee, key, stack, ratios, ones,
+                                                                    tag, param)
                 rays += traced
             else:
-                value, weight, traced, end_density = connect(scene, light, s, cam, t, stack, ratios, ones, tag,
-                                                              param)
+                value, weight, traced, end_density, _ = connect(scene, light, s, cam, t, stack, ratios, ones, tag,
+                                                                 param)
                 rays += traced
             if weight <= 0.0:
                 continue

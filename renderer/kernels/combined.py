@@ -58,6 +58,7 @@ from .jit import jit, jit_noalloc, parallel_jit
 from .rng import mix64, sample_key
 
 SMOOTH, SPECULAR, SEED, EMISSION, DIRECT = 0, 1, 2, 3, 4
+_BLACK = (0.0, 0.0, 0.0)
 KINDS = 5
 _TWO_PI = 2.0 * math.pi
 
@@ -120,6 +121,24 @@ def _lambertian_share(mats, cam, t, light, s, nee, eye):
 
 
 @jit_noalloc
+def _lambertian_share_of(mats, verts, k, towards, f):
+    """:func:`_lambertian_share` at vertex ``k`` of ``verts`` where a strategy evaluated ``f`` already.
+
+    ``f`` is the BSDF value there for the vertex's incoming direction and the one to the point
+    ``towards`` (the connections of ``s = 1`` and ``s = 2`` and the light vertex seen by the
+    camera): only the Lambertian lobes are evaluated again.
+    """
+    m = material(verts, k)
+    if mats.kind[m] == DIFFUSE:
+        return 1.0, 1.0, 1.0
+    wi = local_direction(verts, k, incoming(verts, k))
+    wo = local_direction(verts, k, vec.normalize(vec.sub(towards, position(verts, k))))
+    f_l = lambertian_eval(mats, m, wi, wo)
+    return (f_l[0] / f[0] if f[0] > 0.0 else 1.0, f_l[1] / f[1] if f[1] > 0.0 else 1.0,
+            f_l[2] / f[2] if f[2] > 0.0 else 1.0)
+
+
+@jit_noalloc
 def _seed_weight(sum_bdpt, sum_bundles, n_bdpt, n_bundles, scratch):
     """BDPT's seed weight ``v_1 / (v_1 + v_2)``, ``v_k = N_k / S_k`` (eq. (C.5)), by the core's kernel.
 
@@ -160,6 +179,10 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
     _mirror_flags(cam, n_cam, mirror_cam)
     _mirror_flags(light, n_light, mirror_light)
     eye = (scene.camera.frame[0, 0], scene.camera.frame[0, 1], scene.camera.frame[0, 2])
+    # the share at light vertex 1 of every strategy with s >= 3 (its directions are the light walk's own)
+    deep_share = (1.0, 1.0, 1.0)
+    if glossy_first_specular and n_light >= 3:
+        deep_share = _lambertian_share(mats, cam, 1, light, 3, nee, eye)
     dropped = 0
     sample = (0.0, 0.0, 0.0)
     sum_bdpt, sum_bundles = 0.0, 0.0
@@ -171,19 +194,20 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
             r, c = row, col
             end_density = 1.0
             traced = 0
+            f_first = _BLACK  # the BSDF value at the vertex next to the light, where the strategy has it
             if t == 1:
-                value, weight, r, c, traced = to_camera(scene, light, s, cam, stack, ratios, ones, tag, param,
-                                                         False)
+                value, weight, r, c, traced, f_first = to_camera(scene, light, s, cam, stack, ratios, ones, tag,
+                                                                 param, False)
                 if seed_weighted:
                     end_density = _light_to_camera_density(mats, light, s, eye)
             elif s == 0:
                 value, weight = hit_emitter(scene, cam, t, light, ratios, ones, tag, param)
             elif s == 1:
-                value, weight, traced, end_density = next_event(scene, cam, t, nee, key, stack, ratios, ones, tag,
-                                                                 param)
+                value, weight, traced, end_density, f_first = next_event(scene, cam, t, nee, key, stack, ratios,
+                                                                          ones, tag, param)
             else:
-                value, weight, traced, end_density = connect(scene, light, s, cam, t, stack, ratios, ones, tag,
-                                                              param)
+                value, weight, traced, end_density, f_first = connect(scene, light, s, cam, t, stack, ratios, ones,
+                                                                       tag, param)
             rays += traced
             if weight <= 0.0:
                 continue
@@ -195,17 +219,25 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
             kind = EMISSION if depth == 1 else (SPECULAR if specular else (DIRECT if depth == 2 else SMOOTH))
             glossy = (0.0, 0.0, 0.0)  # the part first reflected by a glossy lobe, specular with the split
             if glossy_first_specular and kind == SMOOTH:
-                share = _lambertian_share(mats, cam, t, light, s, nee, eye)
+                if s >= 3:
+                    share = deep_share
+                elif s == 0:
+                    share = _lambertian_share(mats, cam, t, light, s, nee, eye)
+                elif s == 1:
+                    share = _lambertian_share_of(mats, cam, t - 1, position(nee, 0), f_first)
+                else:  # light vertex 1, connected to the camera vertex or seen by the camera
+                    share = _lambertian_share_of(mats, light, 1, eye if t == 1 else position(cam, t - 1), f_first)
                 lambertian = vec.mul(estimate, share)
                 glossy = vec.sub(estimate, lambertian)
                 estimate = lambertian
+            split = not vec.is_black(glossy)  # a Lambertian vertex has no glossy part
             if t == 1:
                 _add(splat, kind, r, c, estimate, 1.0)
-                if glossy_first_specular:
+                if split:
                     _add(splat, SPECULAR, r, c, glossy, 1.0)
             else:
                 _add(camera, kind, row, col, estimate, 1.0)
-                if glossy_first_specular:
+                if split:
                     _add(camera, SPECULAR, row, col, glossy, 1.0)
             if not seed_weighted:
                 continue

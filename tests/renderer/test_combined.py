@@ -418,6 +418,7 @@ def test_the_first_shot_at_the_eye_is_refined_where_the_time_left_pays_for_it(mi
         before = pilot.var_first_shot.copy()
         if free_time:
             engine._objective = lambda rounds: 1.0  # a flat objective: a second buys nothing
+            engine.budget = 100.0  # and time left however long the pilot took on a loaded machine
         else:
             engine.budget = 1e-9  # no time left
         planned = engine.plan().first_shot_pairs
@@ -431,7 +432,7 @@ def test_the_first_shot_at_the_eye_is_refined_where_the_time_left_pays_for_it(mi
     # levels of 4 times the pairs, up to first_shot_most: 4, 16, 64
     engine = CombinedRenderer(mixed, budget=0.5, **{**options, "first_shot_most": 64})
     engine.run_pilot()
-    engine._objective = lambda rounds: 1.0
+    engine._objective, engine.budget = (lambda rounds: 1.0), 100.0
     np.testing.assert_array_equal(engine.plan().first_shot_pairs, 64)
     assert np.all(engine.bundles.first_shot_pairs == 32)
     for extra in (dict(), dict(budget=0.5, weights="seed")):
