@@ -177,17 +177,14 @@ def next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param):
 
 @jit_noalloc
 def to_camera(scene, light, s, cam, stack, ratios, ones, tag, param, light_only):
-    """Strategy (s, 1): light vertex ``s - 1`` seen by the camera; ``(value, weight, row, col, rays, f)``.
-
-    ``f`` is the BSDF value at the light vertex towards the camera (the emitted radiance for ``s = 1``).
-    """
+    """Strategy (s, 1): light vertex ``s - 1`` seen by the camera; ``(value, weight, row, col, rays)``."""
     mats = scene.materials
     y = s - 1
     camera = scene.camera
     yp = position(light, y)
     ok, row, col, d, distance = camera_project(camera, yp)
     if not ok:
-        return _BLACK, 0.0, -1, -1, 0, _BLACK
+        return _BLACK, 0.0, -1, -1, 0
     to_camera = vec.neg(d)
     y_n_g = geometric_normal(light, y)
     if s == 1:
@@ -196,28 +193,28 @@ def to_camera(scene, light, s, cam, stack, ratios, ones, tag, param, light_only)
     else:
         m = material(light, y)
         if not has_nondelta(mats, m):
-            return _BLACK, 0.0, -1, -1, 0, _BLACK
+            return _BLACK, 0.0, -1, -1, 0
         f = bsdf_eval(mats, m, local_direction(light, y, incoming(light, y)), local_direction(light, y, to_camera))
     if vec.is_black(f):
-        return _BLACK, 0.0, -1, -1, 0, _BLACK
+        return _BLACK, 0.0, -1, -1, 0
     cos_camera = vec.dot(d, vec.row(camera.frame, 3))
     importance = camera_importance(camera, d) * cos_camera * abs(vec.dot(y_n_g, d)) / (distance * distance)
     if not importance > 0.0:
-        return _BLACK, 0.0, -1, -1, 0, _BLACK
+        return _BLACK, 0.0, -1, -1, 0
     eye = vec.row(camera.frame, 0)
     target = offset_origin(yp, y_n_g, to_camera)
     segment = vec.sub(eye, target)
     length = vec.length(segment)
     if any_hit(scene.bvh, target, vec.scale(segment, 1.0 / length), 0.0, length * (1.0 - _SHADOW_EPS), stack):
-        return _BLACK, 0.0, -1, -1, 1, _BLACK
+        return _BLACK, 0.0, -1, -1, 1
     value = vec.scale(vec.mul(throughput(light, y), f), importance)
     if light_only:
-        return value, 1.0, row, col, 1, f
+        return value, 1.0, row, col, 1
     y_rev_last = area_density(camera_pdf_w(camera, d), eye, yp, y_n_g)
     y_rev_prev = _rev_at_previous(mats, light, y, to_camera) if s >= 2 else 0.0
     weight = mis_weight(mats, scene.rr_depth, cam, light, s, 1, 0.0, 0.0, y_rev_last, y_rev_prev,
                         ratios, ones, tag, param)
-    return value, weight, row, col, 1, f
+    return value, weight, row, col, 1
 
 
 @jit_noalloc
@@ -327,8 +324,8 @@ def trace_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag
             if depth < 1 or (max_depth >= 0 and depth > max_depth):
                 continue
             if t == 1:
-                value, weight, r, c, traced, _ = to_camera(scene, light, s, cam, stack, ratios, ones, tag, param,
-                                                            light_only)
+                value, weight, r, c, traced = to_camera(scene, light, s, cam, stack, ratios, ones, tag, param,
+                                                         light_only)
                 rays += traced
                 if weight <= 0.0:
                     continue

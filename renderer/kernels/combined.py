@@ -125,8 +125,8 @@ def _lambertian_share_of(mats, verts, k, towards, f):
     """:func:`_lambertian_share` at vertex ``k`` of ``verts`` where a strategy evaluated ``f`` already.
 
     ``f`` is the BSDF value there for the vertex's incoming direction and the one to the point
-    ``towards`` (the connections of ``s = 1`` and ``s = 2`` and the light vertex seen by the
-    camera): only the Lambertian lobes are evaluated again.
+    ``towards`` (the connections of ``s = 1`` and ``s = 2``): only the Lambertian lobes are
+    evaluated again.
     """
     m = material(verts, k)
     if mats.kind[m] == DIFFUSE:
@@ -196,8 +196,8 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
             traced = 0
             f_first = _BLACK  # the BSDF value at the vertex next to the light, where the strategy has it
             if t == 1:
-                value, weight, r, c, traced, f_first = to_camera(scene, light, s, cam, stack, ratios, ones, tag,
-                                                                 param, False)
+                value, weight, r, c, traced = to_camera(scene, light, s, cam, stack, ratios, ones, tag, param,
+                                                         False)
                 if seed_weighted:
                     end_density = _light_to_camera_density(mats, light, s, eye)
             elif s == 0:
@@ -225,8 +225,8 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
                     share = _lambertian_share(mats, cam, t, light, s, nee, eye)
                 elif s == 1:
                     share = _lambertian_share_of(mats, cam, t - 1, position(nee, 0), f_first)
-                else:  # light vertex 1, connected to the camera vertex or seen by the camera
-                    share = _lambertian_share_of(mats, light, 1, eye if t == 1 else position(cam, t - 1), f_first)
+                else:  # light vertex 1, connected to camera vertex t - 1 (t = 1 makes two segments: direct)
+                    share = _lambertian_share_of(mats, light, 1, position(cam, t - 1), f_first)
                 lambertian = vec.mul(estimate, share)
                 glossy = vec.sub(estimate, lambertian)
                 estimate = lambertian
