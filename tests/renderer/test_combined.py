@@ -18,13 +18,18 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from renderer.bdpt import BDPT
+from renderer.bdpt import BDPT, HEURISTICS
 from renderer.combined import (BDPTImages, CombinedRenderer, bdpt_precision, box_filter, expected_variance_factor,
                                leave_one_out_pool, one_sample_variance, precisions, prefix_weight, render_combined,
                                sample_blocks)
 from renderer.compare import RELMSE_EPSILON
 from renderer.film import Film
-from renderer.kernels.combined import DIRECT, EMISSION, SEED, SMOOTH, SPECULAR
+from renderer.kernels.bdpt import LIGHT_STREAM, connect, new_workspace, next_event
+from renderer.kernels.bdpt_walk import MAX_VERTICES, camera_subpath, light_subpath, position
+from renderer.kernels.combined import (DIRECT, EMISSION, SEED, SMOOTH, SPECULAR, _lambertian_share,
+                                       _lambertian_share_of)
+from renderer.kernels.jit import jit
+from renderer.kernels.rng import mix64, sample_key
 from renderer.kernels.data import prepare_scene
 from renderer.raybundle import RayBundleIteration
 from renderer.render import render
@@ -111,6 +116,64 @@ def test_glossy_first_paths_move_from_the_smooth_class_to_the_specular_one():
     # class would be empty. The walls' light reflected once (a Le) stays direct.
     assert split.image(SPECULAR).mean() > 0.15 and split.image(SMOOTH).mean() > 0.15
     assert split.image(DIRECT).mean() > 0.3
+
+
+@jit
+def _connection_shares(scene, keys, tag, param, out):
+    """Per connection of ``s = 1`` or ``2`` (three or more segments): its Lambertian share from its own BSDF value
+    (``out[:, 3:]``, what the split uses) and from the directions alone (``out[:, :3]``); returns the rows filled."""
+    stack, cam, light, nee, ratios, ones = new_workspace()
+    eye = (scene.camera.frame[0, 0], scene.camera.frame[0, 1], scene.camera.frame[0, 2])
+    width, height = scene.camera.width, scene.camera.height
+    filled = 0
+    for i in range(keys.shape[0]):
+        key = keys[i]
+        n_cam, _ = camera_subpath(scene, key, (i // width) % height, i % width, cam, MAX_VERTICES, stack)
+        n_light, _ = light_subpath(scene, mix64(key ^ LIGHT_STREAM), light, MAX_VERTICES, stack)
+        for t in range(2, n_cam + 1):
+            for s in range(1, min(2, n_light) + 1):
+                if s + t - 1 < 3 or filled == out.shape[0]:
+                    continue
+                if s == 1:
+                    _, weight, _, _, f = next_event(scene, cam, t, nee, key, stack, ratios, ones, tag, param)
+                    towards, verts, k = position(nee, 0), cam, t - 1
+                else:
+                    _, weight, _, _, f = connect(scene, light, s, cam, t, stack, ratios, ones, tag, param)
+                    towards, verts, k = position(cam, t - 1), light, 1
+                if weight <= 0.0:
+                    continue
+                by_directions = _lambertian_share(scene.materials, cam, t, light, s, nee, eye)
+                by_value = _lambertian_share_of(scene.materials, verts, k, towards, f)
+                for c in range(3):
+                    out[filled, c], out[filled, 3 + c] = by_directions[c], by_value[c]
+                filled += 1
+    return filled
+
+
+def _sample_keys(n: int) -> np.ndarray:
+    """``n`` distinct sample keys (pixel samples of seed 3)."""
+    return np.array([sample_key(np.uint64(3), i, 0) for i in range(n)], dtype=np.uint64)
+
+
+def test_the_connections_split_at_the_vertex_next_to_the_light_by_their_own_bsdf_value():
+    """Next-event estimation and the joins of light vertex 1 hand the split the BSDF value they evaluated there.
+
+    Its Lambertian share must be the one evaluated afresh from the vertex's two directions
+    (:func:`_lambertian_share`): the same vertex, the same directions (a swapped vertex, a
+    share of 1 or the other end's value differ by tenths at most connections of the glossy
+    furnace). The directions differ by the hit points' rounding (the walk's stored direction
+    against one recomputed from the vertices' positions), which the GGX lobe makes at most
+    5e-4 of a share here: 1% is the tolerance, and at most 0.1% of the connections may pass it.
+    """
+    kernel_scene = prepare_scene(glossy_furnace())[0]
+    tag, param = HEURISTICS["power"]
+    out = np.zeros((20000, 6))
+    filled = _connection_shares(kernel_scene, _sample_keys(4000), tag, param, out)
+    shares = out[:filled]
+    assert filled > 5000
+    assert np.mean((shares[:, 0] > 0.05) & (shares[:, 0] < 0.95)) > 0.5  # the blend's lobes share the light
+    agree = np.isclose(shares[:, :3], shares[:, 3:], rtol=1e-2, atol=1e-9).all(axis=1)
+    assert agree.mean() > 0.999, agree.mean()
 
 
 def test_both_techniques_leave_the_same_paths_to_bdpt_alone():
