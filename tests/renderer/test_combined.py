@@ -28,9 +28,9 @@ from renderer.kernels.bdpt import LIGHT_STREAM, connect, new_workspace, next_eve
 from renderer.kernels.bdpt_walk import MAX_VERTICES, camera_subpath, light_subpath, position
 from renderer.kernels.combined import (DIRECT, EMISSION, SEED, SMOOTH, SPECULAR, _lambertian_share,
                                        _lambertian_share_of)
+from renderer.kernels.data import prepare_scene
 from renderer.kernels.jit import jit
 from renderer.kernels.rng import mix64, sample_key
-from renderer.kernels.data import prepare_scene
 from renderer.raybundle import RayBundleIteration
 from renderer.render import render
 from tests.conftest import long_scale
