@@ -84,6 +84,13 @@ def _mirror_flags(verts, n, flags):
 
 
 @jit_noalloc
+def _share(f_l, f):
+    """Per channel ``f_l / f``, 1 where ``f`` is zero."""
+    return (f_l[0] / f[0] if f[0] > 0.0 else 1.0, f_l[1] / f[1] if f[1] > 0.0 else 1.0,
+            f_l[2] / f[2] if f[2] > 0.0 else 1.0)
+
+
+@jit_noalloc
 def _lambertian_share(mats, cam, t, light, s, nee, eye):
     """Per channel, the share ``f_L / f`` of the Lambertian lobes in the BSDF at the path's vertex next to the light.
 
@@ -115,9 +122,7 @@ def _lambertian_share(mats, cam, t, light, s, nee, eye):
         return 1.0, 1.0, 1.0
     wi = local_direction(verts, k, vec.normalize(vec.sub(onwards, position(verts, k))))
     wo = local_direction(verts, k, to_light)
-    f, f_l = bsdf_eval(mats, m, wi, wo), lambertian_eval(mats, m, wi, wo)
-    return (f_l[0] / f[0] if f[0] > 0.0 else 1.0, f_l[1] / f[1] if f[1] > 0.0 else 1.0,
-            f_l[2] / f[2] if f[2] > 0.0 else 1.0)
+    return _share(lambertian_eval(mats, m, wi, wo), bsdf_eval(mats, m, wi, wo))
 
 
 @jit_noalloc
@@ -133,9 +138,7 @@ def _lambertian_share_of(mats, verts, k, towards, f):
         return 1.0, 1.0, 1.0
     wi = local_direction(verts, k, incoming(verts, k))
     wo = local_direction(verts, k, vec.normalize(vec.sub(towards, position(verts, k))))
-    f_l = lambertian_eval(mats, m, wi, wo)
-    return (f_l[0] / f[0] if f[0] > 0.0 else 1.0, f_l[1] / f[1] if f[1] > 0.0 else 1.0,
-            f_l[2] / f[2] if f[2] > 0.0 else 1.0)
+    return _share(lambertian_eval(mats, m, wi, wo), f)
 
 
 @jit_noalloc
