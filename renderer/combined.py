@@ -221,11 +221,12 @@ class BDPTImages:
     """BDPT samples with per-pixel counts, kept by class (smooth, specular, emission, direct, seed-weighted)."""
 
     def __init__(self, kernel_scene: KernelScene, heuristic: str = "power", glossy_first_specular: bool = False,
-                 seed_weighted: bool = False):
+                 mirror_prefix: bool = False, seed_weighted: bool = False):
         if heuristic not in HEURISTICS:
             raise ValueError(f"combined: bdpt_heuristic must be one of {', '.join(HEURISTICS)}, got {heuristic!r}")
         self.kernel_scene = kernel_scene
         self.glossy_first_specular = bool(glossy_first_specular)  # light first reflected by a glossy lobe: specular
+        self.mirror_prefix = bool(mirror_prefix)  # the mirrors leading a camera walk are seen through
         self.seed_weighted = bool(seed_weighted)  # the seed class and weights (:data:`SEED`) are kept
         self.tag, self.param = HEURISTICS[heuristic]
         cam = kernel_scene.camera
@@ -250,8 +251,8 @@ class BDPTImages:
         rays = np.zeros(counts.shape[0], dtype=np.int64)
         combined_pass(self.kernel_scene, np.uint64(seed), self.counts.copy(), counts,
                       sample_blocks(counts, SPLAT_BLOCKS), self.tag, self.param, n_bdpt, float(bundle_count),
-                      self.glossy_first_specular, self.seed_weighted, self.camera, self._block_splats,
-                      self.seed_weight, bad, rays)
+                      self.glossy_first_specular, self.mirror_prefix, self.seed_weighted, self.camera,
+                      self._block_splats, self.seed_weight, bad, rays)
         self._splats = None
         self.counts += counts
         self.bad_samples += int(bad.sum())
@@ -405,7 +406,10 @@ class CombinedRenderer:
     ``glossy_first`` ("bdpt" with the prefix weights, "bundles" with the seed's, which weigh
     every path and so need the ray bundles to render them all): who renders the paths of three
     or more segments whose first reflection is by a glossy lobe (docs/combined.md, *Light
-    reflected first by a glossy surface*). (One first-shot pair per eye
+    reflected first by a glossy surface*); ``through_mirrors`` (default: with the prefix weights
+    where the path length is unbounded): the ray bundles see through the mirrors the eye meets
+    first and BDPT's classes count those mirrors out, so that both render what a mirror shows
+    (docs/combined.md, *Mirrors seen from the eye*). (One first-shot pair per eye
     sample and 16 eye samples, the earlier defaults, left a fixed direct-light error that no
     weight removes: on cornell-box at 30 s the chain's own image had relMSE 0.0012 against
     0.00048 with 8 eye samples and 128 pairs, docs/combined.md.)
@@ -421,7 +425,7 @@ class CombinedRenderer:
                  first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, eye_per_iteration: int | None = None,
                  chains: int = DEFAULT_CHAINS,
                  glossy_first: str | None = None, first_shot_start: int = FIRST_SHOT_START,
-                 first_shot_most: int = FIRST_SHOT_MOST):
+                 first_shot_most: int = FIRST_SHOT_MOST, through_mirrors: bool | None = None):
         if weights not in WEIGHTINGS:
             raise ValueError(f"combined: weights must be one of {', '.join(WEIGHTINGS)}, got {weights!r}")
         if glossy_first is None:  # BDPT takes them wherever the weighting lets it (docs/combined.md)
@@ -432,6 +436,13 @@ class CombinedRenderer:
             raise ValueError("combined: glossy_first='bdpt' needs the prefix weights (the seed weights weigh every "
                              "path, so the ray bundles must render them all)")
         glossy_to_bdpt = glossy_first == "bdpt"
+        if through_mirrors is None:
+            through_mirrors = weights == "prefix" and kernel_scene.max_depth < 0
+        elif through_mirrors not in (True, False):
+            raise ValueError(f"combined: through_mirrors must be True, False or None, got {through_mirrors!r}")
+        elif through_mirrors and weights == "seed":
+            raise ValueError("combined: through_mirrors needs the prefix weights (the seed weights' densities count "
+                             "no mirror seen through)")
         if objective not in OBJECTIVES:
             raise ValueError(f"combined: objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
         if min_spp is None:
@@ -489,13 +500,15 @@ class CombinedRenderer:
         self.first_shot_start = int(first_shot_start) if staged else None
         self.bundle_options = dict(patches=patches, lines=lines, eye_spp=eye_spp, burn_in=burn_in,
                                    first_shot_eye=self.first_shot_start or self.first_shot_eye,
-                                   eye_per_iteration=eye_per_iteration, chains=1, glossy_first=not glossy_to_bdpt)
+                                   eye_per_iteration=eye_per_iteration, chains=1, glossy_first=not glossy_to_bdpt,
+                                   through_mirrors=bool(through_mirrors))
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
         self.pilot: Pilot | None = None
         self.planned: Plan | None = None
         self._plan_model: PixelVarianceModel | None = None  # the allocation's model of the plan (:meth:`_objective`)
-        self.bdpt = BDPTImages(kernel_scene, bdpt_heuristic, glossy_to_bdpt, seed_weighted=weights == "seed")
+        self.bdpt = BDPTImages(kernel_scene, bdpt_heuristic, glossy_to_bdpt, bool(through_mirrors),
+                               seed_weighted=weights == "seed")
         self.bundles: RayBundleIteration | None = None
         # the main run's ray-bundle image: with the prefix weights the chain's own running
         # average (restarted after the pilot); the seed weights weigh each eye sample, so they
@@ -515,12 +528,14 @@ class CombinedRenderer:
         """Compile (or load) every kernel on empty work, so that the pilot times only rendering."""
         start = time.perf_counter()
         empty = np.zeros(self.height * self.width, dtype=np.int64)
-        BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular).add(0, empty)
+        BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular,
+                   self.bdpt.mirror_prefix).add(0, empty)
         # one first-shot pair and one emission sample per pixel: the kernels are those of the
         # real chain, but the default 128 pairs and 64 samples made this probe cost 3-4 s a render
         probe = RayBundleIteration(self.kernel_scene, patches=len(self.kernel_scene.mesh.triangles), lines=2,
                                    eye_spp=1, burn_in=0, incoming_terms=self.weights == "seed", first_shot_eye=1,
-                                   emission_spp=1, glossy_first=self.bundle_options["glossy_first"])
+                                   emission_spp=1, glossy_first=self.bundle_options["glossy_first"],
+                                   through_mirrors=self.bundle_options["through_mirrors"])
         probe.step_terms() if self.weights == "seed" else probe.step()
         # the allocation's KKT kernels (a pixel with a specular part takes them)
         solve_pixels(PixelVarianceModel([1.0, 1.0], [1.0, 1.0], None, [1.0, 0.0]), 1.0, 1.0, 10.0)
@@ -620,7 +635,8 @@ class CombinedRenderer:
         # one set of images for every batch, cleared in between: the time of the passes after
         # the first is BDPT's cost per sample as the main run pays it (a fresh set's first pass
         # also pays for touching its memory, and a pilot batch's pass is small)
-        images = BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular)
+        images = BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular,
+                            self.bdpt.mirror_prefix)
         found, pass_seconds = [], []
         start = time.perf_counter()
         for batch in range(spp_cap):

@@ -51,6 +51,7 @@ from renderer.kernels import vec
 from renderer.kernels.camera import pixels_seeing
 from renderer.kernels.rng import uniform_array
 from renderer.patches import Patches, subdivide
+from renderer.scene.model import CONDUCTOR
 
 DEFAULT_PATCHES = 25_000
 DEFAULT_LINES_PER_PATCH = 1.0  # lines crossing a patch of mean area in one iteration, on average
@@ -141,12 +142,13 @@ def bundle_data(kernel_scene: KernelScene, patches: Patches) -> BundleData:
 
 
 def eye_samples(kernel_scene: KernelScene, bundle: BundleData, eye_spp: int, seed: int,
-                first_shot_samples: int = 0) -> EyeSamples:
+                first_shot_samples: int = 0, through_mirrors: bool = False) -> EyeSamples:
     """The fixed primary hits: ``eye_spp`` jittered samples per pixel.
 
     With ``first_shot_samples > 0`` each hit also gets its first-shot direct light from that
     many sample pairs (eq. 5.4, 5.6; :func:`refine_first_shot` adds more); else the direct
-    fields are zero.
+    fields are zero. With ``through_mirrors`` a hit on a mirror is carried on to the first
+    surface seen in it (docs/raybundle.md, *Mirrors seen from the eye*).
     """
     cam = kernel_scene.camera
     n = cam.width * cam.height * eye_spp
@@ -155,10 +157,10 @@ def eye_samples(kernel_scene: KernelScene, bundle: BundleData, eye_spp: int, see
         np.empty(n, dtype=np.int32),
         np.empty(n, dtype=np.int32),
         np.empty((n, 3), dtype=np.int32),
-        *(np.zeros((n, 3)) for _ in range(9)),
+        *(np.zeros((n, 3)) for _ in range(10)),
         np.zeros(n),
     )
-    find_eye_samples(kernel_scene, bundle, eye_spp, np.uint64(seed), *arrays[:10])
+    find_eye_samples(kernel_scene, bundle, eye_spp, np.uint64(seed), *arrays[:11], bool(through_mirrors))
     if first_shot_samples > 0:
         refine_first_shot(kernel_scene, arrays, np.arange(n), 0, first_shot_samples, seed)
     return arrays
@@ -295,6 +297,12 @@ class RayBundleIteration:
         Lambertian lobes' part of every patch's source, which leaves the paths of three or more
         segments first reflected by a glossy lobe out of the image, for the combined renderer,
         whose BDPT takes them (docs/combined.md, *Light reflected first by a glossy surface*).
+    through_mirrors
+        Carry the eye's rays on through the mirrors they meet (``conductor`` surfaces), so that
+        the image shows what the mirrors reflect (docs/raybundle.md, *Mirrors seen from the
+        eye*). ``None`` (default): wherever the scene's path length is unbounded and the
+        incoming terms are not carried (the seed weighting's terms and the path-length layers
+        count no mirror bounce).
     first_shot_eye, first_shot_patch
         Sample pairs of the first shot (a light sample and a cosine-weighted direction) per
         pixel (shared out over its eye samples, at least one each) and per patch.
@@ -306,7 +314,7 @@ class RayBundleIteration:
                  max_edge: float | None = None, lines: int | None = None, eye_spp: int = DEFAULT_EYE_SPP,
                  eye_per_iteration: int | None = None, gather: str = "ray", emission_spp: int = DEFAULT_EMISSION_SPP,
                  chains: int = DEFAULT_CHAINS, burn_in: int = DEFAULT_BURN_IN, incoming_terms: bool = False,
-                 first_shot: bool = True, glossy_first: bool = True,
+                 first_shot: bool = True, glossy_first: bool = True, through_mirrors: bool | None = None,
                  first_shot_eye: int = DEFAULT_FIRST_SHOT_EYE, first_shot_patch: int = DEFAULT_FIRST_SHOT_PATCH,
                  seed: int = 0):
         start = time.perf_counter()
@@ -362,9 +370,18 @@ class RayBundleIteration:
         max_depth = kernel_scene.max_depth
         self.layers = None if max_depth < 0 else max(0, max_depth - 1 - int(self.first_shot))
         self.burn_in = max(self.burn_in, self.layers or 0)  # every layer filled before the average
+        if through_mirrors is None:
+            through_mirrors = max_depth < 0 and not incoming_terms
+        elif through_mirrors not in (True, False):
+            raise ValueError(f"through_mirrors: expected True, False or None, got {through_mirrors!r}")
+        elif through_mirrors and (max_depth >= 0 or incoming_terms):
+            raise ValueError("through_mirrors: needs a scene with max_depth -1 and no incoming terms (neither the "
+                             "path-length layers nor the seed weighting's terms count a mirror bounce)")
+        self.through_mirrors = bool(through_mirrors)
         self.bundle = bundle_data(kernel_scene, self.patches)
         self.lines = default_lines(self.patches, self.bundle.radius) if lines is None else _positive_int("lines", lines)
-        self.eye = eye_samples(kernel_scene, self.bundle, self.eye_spp, self.seed)
+        self.eye = eye_samples(kernel_scene, self.bundle, self.eye_spp, self.seed,
+                               through_mirrors=self.through_mirrors)
         cam = kernel_scene.camera
         self.first_shot_pairs = np.zeros(cam.height * cam.width, dtype=np.int64)  # per eye sample, by pixel
         self.first_shot_seconds = 0.0  # spent on the first shot at the eye
@@ -390,10 +407,12 @@ class RayBundleIteration:
         if max_depth == 0:  # not even the emitters seen directly
             self.eye.emission[:] = 0.0
         elif self.emission_spp > 0:
-            emitting = kernel_scene.mesh.emitter >= 0
-            corners = kernel_scene.mesh.positions[kernel_scene.mesh.triangles[emitting]]
+            seen = kernel_scene.mesh.emitter >= 0  # the triangles through which an emitter may be seen
+            if self.through_mirrors:
+                seen |= kernel_scene.materials.kind[kernel_scene.mesh.material] == CONDUCTOR
+            corners = kernel_scene.mesh.positions[kernel_scene.mesh.triangles[seen]]
             emission_image(kernel_scene, self.emission_spp, np.uint64(self.seed), pixels_seeing(cam, corners),
-                           self.emission, self.emission_variance)
+                           self.emission, self.emission_variance, self.through_mirrors)
         self._frame = np.zeros((self.width * self.height, 3))
         self.total = np.zeros((self.height, self.width, 3))
         self.direct_total = np.zeros_like(self.total)  # the first shot's part of ``total`` (:attr:`direct_part`)

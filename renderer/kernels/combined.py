@@ -20,6 +20,11 @@ MIS weights); this kernel differs in what it records of each weighted strategy e
   bundles built with ``glossy_first=False`` leave out exactly that rest (their first-shot
   source holds the Lambertian lobes only), so it is BDPT's alone as well (docs/combined.md,
   *Light reflected first by a glossy surface*).
+  With ``mirror_prefix`` the mirrors that lead the camera walk (:func:`renderer.kernels.mirror.leading_mirrors`)
+  are seen through, as the ray bundles built with ``through_mirrors`` see them: they count
+  neither as the interior mirror vertices above nor as segments of the class (an emitter
+  seen in a mirror is *emission*, a surface seen in it lit directly is *direct*), since
+  both techniques make those paths.
 * **the seed weight** (THEORY.md section 5, docs/combined.md eq. (C.5)), through the core's
   :func:`misseries.kernels.weights.seed_path_weights`. A camera sample is one path of the
   seed: its sums ``S_1 = sum c^2 p~`` and ``S_2 = sum c^2 p~^2 (2 pi)^j`` over its connected
@@ -55,6 +60,7 @@ from .bdpt_walk import DELTA, MAX_VERTICES, camera_subpath, incoming, light_subp
 from .bsdf import bsdf_eval, lambertian_eval
 from .data import KernelScene
 from .jit import jit, jit_noalloc, parallel_jit
+from .mirror import leading_mirrors
 from .rng import mix64, sample_key
 
 SMOOTH, SPECULAR, SEED, EMISSION, DIRECT = 0, 1, 2, 3, 4
@@ -76,10 +82,11 @@ def _light_to_camera_density(mats, light, s, eye):
 
 
 @jit_noalloc
-def _mirror_flags(verts, n, flags):
-    """``flags[k]``: some vertex ``1 .. k`` of the walk went on through a mirror lobe."""
-    flags[0] = False
-    for k in range(1, n):
+def _mirror_flags(verts, n, lead, flags):
+    """``flags[k]``: some vertex ``lead + 1 .. k`` of the walk went on through a mirror lobe."""
+    for k in range(min(n, lead + 1)):
+        flags[k] = False
+    for k in range(lead + 1, n):
         flags[k] = flags[k - 1] or verts[k, DELTA] != 0.0
 
 
@@ -167,8 +174,8 @@ def _add(images, kind, row, col, value, scale):
 
 @jit_noalloc
 def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag, param, n_bdpt_image, n_bundles,
-                    glossy_first_specular, seed_weighted, mirror_cam, mirror_light, scratch, camera, splat,
-                    seed_weight):
+                    glossy_first_specular, mirror_prefix, seed_weighted, mirror_cam, mirror_light, scratch, camera,
+                    splat, seed_weight):
     """One pixel sample into ``camera[kind]`` and ``splat[kind]``; returns ``(rays, dropped)``.
 
     The seed weight (its sums, densities and class) is computed only when ``seed_weighted``.
@@ -179,8 +186,9 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
     n_cam, rays = camera_subpath(scene, key, row, col, cam, cap_cam, stack)
     n_light, light_rays = light_subpath(scene, mix64(key ^ LIGHT_STREAM), light, cap_light, stack)
     rays += light_rays
-    _mirror_flags(cam, n_cam, mirror_cam)
-    _mirror_flags(light, n_light, mirror_light)
+    lead = leading_mirrors(scene, cam, n_cam) if mirror_prefix else 0  # mirrors the ray bundles see through
+    _mirror_flags(cam, n_cam, lead, mirror_cam)
+    _mirror_flags(light, n_light, 0, mirror_light)
     eye = (scene.camera.frame[0, 0], scene.camera.frame[0, 1], scene.camera.frame[0, 2])
     # the share at light vertex 1 of every strategy with s >= 3 (its directions are the light walk's own)
     deep_share = (1.0, 1.0, 1.0)
@@ -219,7 +227,8 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
                 dropped += 1
                 continue
             specular = (t >= 3 and mirror_cam[t - 2]) or (s >= 3 and mirror_light[s - 2])
-            kind = EMISSION if depth == 1 else (SPECULAR if specular else (DIRECT if depth == 2 else SMOOTH))
+            seen = depth - (lead if t >= 2 else 0)  # segments after the leading mirrors (t = 1 sees none)
+            kind = EMISSION if seen == 1 else (SPECULAR if specular else (DIRECT if seen == 2 else SMOOTH))
             glossy = (0.0, 0.0, 0.0)  # the part first reflected by a glossy lobe, specular with the split
             if glossy_first_specular and kind == SMOOTH:
                 if s >= 3:
@@ -267,27 +276,28 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
 
 @jit
 def combined_pass(scene, seed, start, count, bounds, tag, param, n_bdpt_image, n_bundles, glossy_first_specular,
-                  seed_weighted, camera, block_splats, seed_weight, bad, rays):
+                  mirror_prefix, seed_weighted, camera, block_splats, seed_weight, bad, rays):
     """Add samples ``start[p] .. start[p] + count[p] - 1`` of every pixel ``p`` (flat row-major index).
 
     Block ``b`` holds the pixels ``bounds[b] .. bounds[b + 1] - 1``. ``camera`` is [KINDS, H,
     W, 3], ``block_splats`` [B, KINDS, H, W, 3], ``seed_weight`` [H, W, 2]; ``n_bdpt_image``
     [H, W] and ``n_bundles`` are the seed weights' ``N_1`` per pixel and ``N_2``;
     ``glossy_first_specular`` puts the paths first reflected by a non-Lambertian surface in the
-    specular class (the module's docstring); ``seed_weighted`` computes the seed class and
+    specular class and ``mirror_prefix`` sees through the mirrors that lead the camera walk
+    (the module's docstring); ``seed_weighted`` computes the seed class and
     weights (the prefix weights need neither: their cost was a fifth of a sample). ``bad`` /
     ``rays`` count per pixel.
     """
     _combined_pass_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
                             scene.max_depth, scene.rr_depth, seed, start, count, bounds, tag, param, n_bdpt_image,
-                            n_bundles, glossy_first_specular, seed_weighted, camera, block_splats, seed_weight, bad,
-                            rays)
+                            n_bundles, glossy_first_specular, mirror_prefix, seed_weighted, camera, block_splats,
+                            seed_weight, bad, rays)
 
 
 @parallel_jit
 def _combined_pass_parallel(mesh, materials, emitters, bvh, lights, camera_data, max_depth, rr_depth, seed, start,
-                            count, bounds, tag, param, n_bdpt_image, n_bundles, glossy_first_specular, seed_weighted,
-                            camera, block_splats, seed_weight, bad, rays):
+                            count, bounds, tag, param, n_bdpt_image, n_bundles, glossy_first_specular, mirror_prefix,
+                            seed_weighted, camera, block_splats, seed_weight, bad, rays):
     width = camera_data.width
     n_blocks = block_splats.shape[0]
     for b in prange(n_blocks):
@@ -304,7 +314,7 @@ def _combined_pass_parallel(mesh, materials, emitters, bvh, lights, camera_data,
                 key = sample_key(seed, pixel, s)
                 traced, dropped = combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag,
                                                   param, n_bdpt_image, n_bundles, glossy_first_specular,
-                                                  seed_weighted, mirror_cam, mirror_light, scratch, camera, splat,
-                                                  seed_weight)
+                                                  mirror_prefix, seed_weighted, mirror_cam, mirror_light, scratch,
+                                                  camera, splat, seed_weight)
                 rays[pixel] += traced
                 bad[pixel] += dropped

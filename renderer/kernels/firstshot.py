@@ -156,7 +156,8 @@ def _on_side(n_g, side, w):
 def eye_first_shot(scene, eye, rows, done, total, seed, radiance, incoming_rw, incoming_rb, moment):
     """Direct light at the fixed primary hits ``rows``: their sample pairs ``done .. total - 1`` added to the first ``done``.
 
-    Per eye sample ``s``: ``radiance[s] = mean f(w_eye, w) cos_s Le / pdf_w`` (eq. 5.4),
+    Per eye sample ``s``: ``radiance[s] = mean f(w_eye, w) cos_s Le / pdf_w`` (eq. 5.4; times the
+    reflectance of the mirrors the eye sees the hit through, ``eye.throughput``),
     ``incoming_rw[s] = mean Le^2 / pdf_w / 2pi`` and ``incoming_rb[s] = mean Le^2 / pdf_w``
     over the samples arriving on the side the eye sees: the direct parts of ``I_1, I_2``
     (eq. 5.6), and ``moment[s]`` the mean square of the samples' values (RGB means of the
@@ -204,6 +205,7 @@ def _eye_sample_first_shot(scene, eye, done, total, seed, s, stack, shadow, ligh
     m = scene.mesh.material[eye.triangle[s]]
     frame = frame_from_normal(vec.row(eye.normal_s, s))
     wi = to_local(frame, vec.row(eye.to_eye, s))
+    mirrored = vec.row(eye.throughput, s)  # the reflectance of the mirrors the eye sees the hit through
     key = sample_key(seed, _EYE_STREAM + s, 0)
     s0, s1, s2 = uniform(key, 0), uniform(key, 1), uniform(key, 2)
     kept = 2.0 * done  # the sums so far
@@ -240,7 +242,7 @@ def _eye_sample_first_shot(scene, eye, done, total, seed, s, stack, shadow, ligh
             if pdf_w <= 0.0 or not _on_side(n_g, side, w):
                 continue
             wo = to_local(frame, w)
-            f = bsdf_eval(scene.materials, m, wi, wo)
+            f = vec.mul(bsdf_eval(scene.materials, m, wi, wo), mirrored)
             value = vec.scale(vec.mul(f, le), abs(wo[2]) / pdf_w)
             rad = vec.add(rad, value)
             second += ((value[0] + value[1] + value[2]) / 3.0) ** 2

@@ -54,6 +54,7 @@ from .jit import jit, jit_inline, jit_noalloc, parallel_jit
 from .lattice import locate
 from .packet import LANES, clear_lane, new_packet, packet_closest_hit, packet_direction, set_ray
 from .lights import emitted
+from .mirror import through_mirrors
 from .rng import sample_key, uniform
 
 TWO_PI = 2.0 * math.pi
@@ -95,6 +96,7 @@ class EyeSamples(NamedTuple):
     to_eye: np.ndarray  # [S, 3] unit direction from the hit to the camera
     emission: np.ndarray  # [S, 3] radiance emitted towards the camera
     position: np.ndarray  # [S, 3] the hit point
+    throughput: np.ndarray  # [S, 3] reflectance of the mirrors the eye's ray came through (1: none)
     direct: np.ndarray  # [S, 3] first-shot direct radiance reflected towards the camera (eq. 5.4), or 0
     direct_rw: np.ndarray  # [S, 3] its part of the incoming term I_1 (eq. 5.6), or 0
     direct_rb: np.ndarray  # [S, 3] its part of the incoming term I_2 (eq. 5.6), or 0
@@ -563,7 +565,8 @@ def gather_sample(scene, eye, s, state, density, d_in, mode, seen, seen_side, se
         if terms:
             i1 = vec.scale(_weighted(density, vertex, weight, side, 3), 1.0 / cos_g)
             i2 = vec.scale(_weighted(density, vertex, weight, side, 6), 1.0 / cos_g)
-    radiance = vec.add(source, vec.scale(vec.mul(f, incoming), TWO_PI * cos_s))
+    reflected = vec.mul(vec.mul(f, incoming), vec.row(eye.throughput, s))  # through the mirrors seen, if any
+    radiance = vec.add(source, vec.scale(reflected, TWO_PI * cos_s))
     if not terms:
         return radiance, vec.scale(f, cos_s), zero, zero
     return radiance, vec.scale(f, cos_s), vec.add(direct_rw, i1), vec.add(direct_rb, i2)
@@ -690,7 +693,7 @@ def _store_terms(terms, s, radiance, w_eye, incoming_rw, incoming_rb):
 
 @jit
 def find_eye_samples(scene, bundle, eye_spp, seed, patch, triangle, side, vertex, vertex_weight,
-                     normal_g, normal_s, to_eye, emission, position):
+                     normal_g, normal_s, to_eye, emission, position, throughput, follow):
     """Trace the fixed primary rays: ``eye_spp`` samples per pixel, row-major.
 
     The samples of pixel i are the first K = eye_spp points ``(radical_inverse_2(k),
@@ -700,35 +703,38 @@ def find_eye_samples(scene, bundle, eye_spp, seed, patch, triangle, side, vertex
     image axes (a lamp seen edge-on is a strip a pixel high) are stratified K-fold, and every
     aligned block of a power-of-two count is again stratified, which the iteration's
     rotating blocks of eye samples use. A sample on the back of a one-sided surface, or
-    seeing nothing, gets ``patch = -1``.
+    seeing nothing, gets ``patch = -1``. With ``follow`` a ray that meets a mirror goes on
+    through it (:func:`renderer.kernels.mirror.through_mirrors`): the hit is the first surface
+    that is not a mirror, ``to_eye`` points back along the ray's last segment and
+    ``throughput`` holds the mirrors' reflectance, which multiplies everything gathered there.
     """
     _eye_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
         scene.max_depth, scene.rr_depth, bundle, eye_spp, seed, patch, triangle, side, vertex, vertex_weight, normal_g, normal_s,
-                  to_eye, emission, position)
+                  to_eye, emission, position, throughput, follow)
 
 
 @parallel_jit
 def _eye_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, bundle, eye_spp, seed, patch,
-                  triangle, side, vertex, vertex_weight, normal_g, normal_s, to_eye, emission, position):
+                  triangle, side, vertex, vertex_weight, normal_g, normal_s, to_eye, emission, position, throughput, follow):
     for index in prange(camera.width * camera.height):
         pixel = np.int64(index)  # uint64 in the parallel code: the callees would compile twice
         scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
         stack = new_stack()
         for k in range(eye_spp):
             _eye_sample(scene, bundle, pixel, k, eye_spp, pixel * eye_spp + k, seed, stack, patch, triangle, side, vertex,
-                        vertex_weight, normal_g, normal_s, to_eye, emission, position)
+                        vertex_weight, normal_g, normal_s, to_eye, emission, position, throughput, follow)
 
 
 @jit
 def _eye_sample(scene, bundle, pixel, k, eye_spp, s, seed, stack, patch, triangle, side, vertex, vertex_weight,
-                normal_g, normal_s, to_eye, emission, position):
+                normal_g, normal_s, to_eye, emission, position, throughput, follow):
     """Row ``s`` of the eye samples: sample ``k`` of ``pixel``."""
     cam, mesh = scene.camera, scene.mesh
     key = sample_key(seed, pixel, 0)
     u = uniform(key, 0) + radical_inverse_2(k)
     v = uniform(key, 1) + sobol_2(k)
     o, d = generate_ray(cam, pixel // cam.width, pixel % cam.width, u - math.floor(u), v - math.floor(v))
-    tri, _, b1, b2 = closest_hit(scene.bvh, o, d, 0.0, np.inf, stack)
+    tri, b1, b2, d, mirrored, _ = through_mirrors(scene, o, d, stack, follow)
     patch[s] = -1
     triangle[s] = max(tri, 0)
     side[s] = 0
@@ -739,6 +745,7 @@ def _eye_sample(scene, bundle, pixel, k, eye_spp, s, seed, stack, patch, triangl
     to_eye[s, :] = 0.0
     emission[s, :] = 0.0
     position[s, :] = 0.0
+    throughput[s, :] = 0.0
     if tri < 0:
         return
     x, n_g, n_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
@@ -755,8 +762,9 @@ def _eye_sample(scene, bundle, pixel, k, eye_spp, s, seed, stack, patch, triangl
         normal_g[s, c] = n_g[c]
         normal_s[s, c] = n_s[c]
         to_eye[s, c] = w[c]
-        emission[s, c] = le[c]
+        emission[s, c] = mirrored[c] * le[c]
         position[s, c] = x[c]
+        throughput[s, c] = mirrored[c]
 
 
 @jit_noalloc
@@ -786,24 +794,26 @@ _EMISSION_SAMPLE = 1  # sample index of the emission image's per-pixel shift (th
 
 
 @jit
-def emission_image(scene, spp, seed, pixels, mean, variance):
+def emission_image(scene, spp, seed, pixels, mean, variance, follow):
     """The emission seen directly, from ``spp`` camera samples per pixel: per pixel (row-major) the
     mean and the variance of the mean, each [N, 3], at the flat pixel indices ``pixels`` (the
-    others are left as they are: the caller passes those an emitter may be seen in).
+    others are left as they are: the caller passes those an emitter may be seen in). With
+    ``follow``, also the emission seen through mirrors, as the eye samples see it.
 
     The samples are the first ``spp`` points of the eye samples' (0, 2)-sequence under a shift
     of their own, so the image is independent of the eye samples. The variance is that of
     independent samples: stratification with one sample per stratum can only lower it.
     """
     _emission_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
-                       scene.max_depth, scene.rr_depth, spp, seed, pixels, mean, variance)
+                       scene.max_depth, scene.rr_depth, spp, seed, pixels, mean, variance, follow)
 
 
 @parallel_jit
 def _emission_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth, spp, seed, pixels, mean,
-                       variance):
+                       variance, follow):
     n = pixels.shape[0]
     for block in prange(_n_blocks(n)):
+        scene = KernelScene(mesh, materials, emitters, bvh, lights, camera, max_depth, rr_depth)
         stack = new_stack()
         for i in range(block * BLOCK, min(n, (block + 1) * BLOCK)):
             pixel = pixels[i]
@@ -815,14 +825,14 @@ def _emission_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth
                 v = uniform(key, 1) + sobol_2(k)
                 o, d = generate_ray(camera, pixel // camera.width, pixel % camera.width, u - math.floor(u),
                                     v - math.floor(v))
-                tri, _, b1, b2 = closest_hit(bvh, o, d, 0.0, np.inf, stack)
+                tri, b1, b2, d, mirrored, _ = through_mirrors(scene, o, d, stack, follow)
                 if tri < 0 or mesh.emitter[tri] < 0:
                     continue
                 _, n_g, n_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
                 w = vec.neg(d)
                 if side_towards(n_g, w) != 0:
                     continue
-                le = emitted(emitters.radiance, mesh.emitter[tri], n_s, w)
+                le = vec.mul(mirrored, emitted(emitters.radiance, mesh.emitter[tri], n_s, w))
                 total = vec.add(total, le)
                 total_sq = vec.add(total_sq, vec.mul(le, le))
             for c in range(3):

@@ -34,7 +34,8 @@ from renderer.kernels.rng import mix64, sample_key
 from renderer.raybundle import RayBundleIteration
 from renderer.render import render
 from tests.conftest import long_scale
-from tests.renderer.handmade import blend, conductor, diffuse, furnace, materials, rough
+from tests.renderer.handmade import (Builder, blend, chain, conductor, diffuse, furnace, materials, rough, scale,
+                                    translate)
 from tests.renderer.raybundle_scenes import ALBEDO, LE, enclosure
 
 FALSE_FAILURE = 1e-6
@@ -199,6 +200,51 @@ def test_both_techniques_leave_the_same_paths_to_bdpt_alone():
     bdpt = images.image(SMOOTH).mean()
     assert 0.15 < bdpt < 0.3
     assert abs(np.mean(longer) - bdpt) < 0.05, (np.mean(longer), bdpt)
+
+
+def mirror_furnace():
+    """The 8 x 8 furnace (walls emit 1, 0.5-diffuse) with an ideal mirror of reflectance 0.8 in the middle of the view.
+
+    The mirror faces the camera and emits nothing; the walls behind the camera are seen in it.
+    """
+    scene = furnace(width=8, height=8)
+    b = Builder()
+    b.cube(np.diag([1.0, -1.0, 1.0, 1.0]), 0, 0)
+    b.rectangle(chain(scale(0.3, 0.3, 1.0), translate(0.38, -0.15, -0.6)), 1)
+    return scene._replace(mesh=b.mesh(), materials=materials([diffuse((0.5, 0.5, 0.5)), conductor((0.8, 0.8, 0.8))]),
+                          material_names=("wall", "mirror"), shape_names=("box", "mirror"))
+
+
+def test_both_techniques_see_the_same_paths_through_a_mirror():
+    """Where the eye sees a mirror, the ray bundles' classes of paths are BDPT's with the mirror counted out.
+
+    At the pixels seen wholly through the mirror (every eye sample's ray reflected there, so
+    its throughput is 0.8) the ray bundles' emission, first shot and longer paths
+    (``through_mirrors``) and BDPT's emission, direct and smooth classes (``mirror_prefix``)
+    estimate the same terms: about 0.81, 0.39 and 0.37 (the mirror's 0.8 of the walls' 1, 0.5
+    and 0.5 less what the mirror's black back takes). Without either side's change those
+    pixels' classes differ by their whole value (the ray bundles see a black mirror; BDPT's
+    paths through it are all specular). The bounds are 8 standard deviations of the
+    difference: one chain's spread over 12 seeds was 0.00045, 0.0038 and 0.013 (so the 8
+    chains' mean has 0.00016, 0.0013 and 0.0047), BDPT's mean 0.00035, 0.0028 and 0.0029
+    (8 batches); a normal tail below 1e-15 per class.
+    """
+    kernel_scene = prepare_scene(mirror_furnace())[0]
+    images = BDPTImages(kernel_scene, mirror_prefix=True)
+    images.add(7, np.full(64, 256, dtype=np.int64))
+    found = []
+    for seed in range(8):
+        bundles = RayBundleIteration(kernel_scene, patches=600, lines=32, eye_spp=4, burn_in=8, seed=seed)
+        bundles.iterate(200)
+        through = np.all(bundles.eye.throughput.reshape(8, 8, 4, 3) == 0.8, axis=(2, 3))
+        emission = bundles.emission.reshape(8, 8, 3)
+        found.append([part[through].mean() for part in (emission, bundles.direct_part,
+                                                         bundles.image - emission - bundles.direct_part)])
+    assert through.mean() > 0.15
+    bdpt = [images.image(kind)[through].mean() for kind in (EMISSION, DIRECT, SMOOTH)]
+    assert bdpt[0] > 0.7 and bdpt[1] > 0.3 and bdpt[2] > 0.3, bdpt
+    difference = np.abs(np.mean(found, axis=0) - bdpt)
+    assert np.all(difference < (0.0031, 0.025, 0.044)), (np.mean(found, axis=0), bdpt)
 
 
 def test_a_scene_without_mirrors_has_no_specular_class(diffuse_furnace):
