@@ -129,19 +129,32 @@ def has_mirror(kernel_scene: KernelScene) -> bool:
     return bool(np.any(mats.kind[leaves] == CONDUCTOR))
 
 
-def precisions(variance: np.ndarray) -> np.ndarray:
+def precisions(variance: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
     """Per-pixel precision ``1 / var`` with the guards of the combination, in one place.
 
     An unknown (non-finite) variance gives precision 0: the other technique takes the pixel.
     A zero variance (every pilot sample equal) is floored at ``1e-6`` of the technique's
-    median positive variance instead of giving an infinite precision.
+    median positive variance instead of giving an infinite precision; where the technique
+    has none, at ``1e-6`` of ``reference``'s (the other technique's variances: a technique
+    exact everywhere, as the first shot is in a furnace, is then far better than the other),
+    else at 1.
     """
     variance = np.asarray(variance, dtype=np.float64)
     known = np.isfinite(variance) & (variance >= 0)
     positive = known & (variance > 0)
-    floor = 1e-6 * float(np.median(variance[positive])) if positive.any() else 1.0
+    floor = 1.0
+    for scale in (variance, reference):
+        usable = None if scale is None else np.isfinite(scale) & (scale > 0)
+        if usable is not None and usable.any():
+            floor = 1e-6 * float(np.median(scale[usable]))
+            break
     safe = np.where(known, np.maximum(variance, floor), 1.0)
     return np.where(known, 1.0 / safe, 0.0)
+
+
+def _splat_part(splats: np.ndarray, precision: np.ndarray) -> np.ndarray:
+    """The light-tracing part of a per-sample variance, at most the whole ``1 / precision`` (0 where none)."""
+    return np.minimum(splats, np.where(precision > 0, 1.0 / np.where(precision > 0, precision, 1.0), 0.0))
 
 
 def expected_variance_factor(dof: int) -> float:
@@ -812,17 +825,32 @@ class CombinedRenderer:
 
     def _plan_model_of(self, pilot: Pilot) -> tuple[PixelVarianceModel, float, np.ndarray | None,
                                                      tuple[np.ndarray, np.ndarray]]:
-        """The allocation's model (C.2) of ``pilot``, the budget of a round, the importance ``q`` and ``(a, b)``."""
-        a, b = precisions(pilot.var_bdpt), precisions(pilot.var_bundles)
+        """The allocation's model (C.2) of ``pilot``, the budget of a round, the importance ``q`` and ``(a, b)``.
+
+        With the prefix weights the paths of two segments are their own term, as the weights
+        have them: BDPT's direct class against the first shot at the eye, which no iteration
+        changes (the model's set-up part), and the iterations weigh the smooth class alone,
+        with the squared bias as their floor. The seed weights weigh both together.
+        """
         importance = None
         if self.objective == "relative":
             importance = 1.0 / (pilot.mean.mean(axis=2) ** 2 + RELMSE_EPSILON)
-        specular = np.where(np.isfinite(pilot.var_specular), pilot.var_specular, 0.0).ravel()
-        fixed = np.where(np.isfinite(pilot.var_fixed), pilot.var_fixed, 0.0).ravel()
         q = None if importance is None else importance.ravel()
+        specular = np.where(np.isfinite(pilot.var_specular), pilot.var_specular, 0.0).ravel()
+        b = precisions(pilot.var_bundles)
+        if self.weights == "prefix":
+            a = precisions(pilot.var_smooth)
+            floor, splats = pilot.var_bias, pilot.var_smooth_splats
+            a2 = precisions(pilot.var_direct)
+            first_shot = precisions(pilot.var_first_shot, pilot.var_direct)
+            setup = dict(setup_precision_sampler=a2.ravel(), setup_precision=first_shot.ravel(),
+                         setup_global_variance=_splat_part(pilot.var_direct_splats, a2).ravel())
+        else:
+            a = precisions(pilot.var_bdpt)
+            floor, splats, setup = pilot.var_fixed, pilot.var_splats, {}
+        fixed = np.where(np.isfinite(floor), floor, 0.0).ravel()
         # BDPT's splats fall with the mean count, not the pixel's own (C.1a): the model's global variance
-        splats = np.minimum(pilot.var_splats, np.where(a > 0, 1.0 / np.where(a > 0, a, 1.0), 0.0))
-        model = PixelVarianceModel(a.ravel(), b.ravel(), q, specular, fixed, splats.ravel())
+        model = PixelVarianceModel(a.ravel(), b.ravel(), q, specular, fixed, _splat_part(splats, a).ravel(), **setup)
         return model, pilot.cost_bdpt * self.height * self.width, importance, (a, b)
 
     def _refine_first_shot(self, round_budget: float, importance: np.ndarray | None) -> np.ndarray:
@@ -864,8 +892,8 @@ class CombinedRenderer:
         while done < self.first_shot_most:  # levels of 4 times the pairs, each where it pays
             more = min(4 * done, self.first_shot_most)
             saved = pilot.var_first_shot_light * (1.0 - done / more)
-            before = direct + precisions(pilot.var_first_shot)
-            after = direct + precisions(pilot.var_first_shot - saved)
+            before = direct + precisions(pilot.var_first_shot, pilot.var_direct)
+            after = direct + precisions(pilot.var_first_shot - saved, pilot.var_direct)
             gain = q * (1.0 / np.where(before > 0, before, np.inf) - 1.0 / np.where(after > 0, after, np.inf))
             refined = candidates & (gain > per_second * seconds_per_pair * (more - done))
             if not refined.any():
@@ -1035,7 +1063,7 @@ class CombinedRenderer:
         smooth = bdpt_precision(bdpt_rate, precisions(pilot.var_smooth), pilot.var_smooth_splats, mean_count)
         direct = bdpt_precision(bdpt_rate, precisions(pilot.var_direct), pilot.var_direct_splats, mean_count)
         return (prefix_weight(smooth, float(self.bundle_iterations), self.planned.precision_bundles, pilot.var_bias),
-                prefix_weight(direct, 1.0, precisions(pilot.var_first_shot)))
+                prefix_weight(direct, 1.0, precisions(pilot.var_first_shot, pilot.var_direct)))
 
     def _pooled_bdpt(self, w, w_direct, part: str) -> np.ndarray:
         """Per-sample variance of the pilot's ``D + w S + w_direct X`` [H, W, 3], pooled over the pilot's pixels.

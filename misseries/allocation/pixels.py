@@ -41,6 +41,15 @@ and ``k_p = g_p / n_mean``, and water-filling and the KKT roots keep their forms
 ``c_p' = c_p (1 + k_p B_p(M))`` (docstrings of :func:`water_fill` and :func:`_pixel_count`).
 ``A_p`` is a weighted harmonic mean of ``n_p`` and ``n_mean``, concave in ``n``, so ``V``
 stays jointly convex.
+
+A second part of the pixel may be rendered by both, the other side's estimate of it being
+fixed for the run (the ray bundles' first shot at the eye, drawn at set-up: no iteration
+changes it): with the sampler's precision ``A2_p(n)`` of that part (its own ``a2_p``, ``g2_p``)
+and the fixed estimate's precision ``e_p`` it adds ``1 / (A2_p(n) + e_p)`` to the pixel, a
+term the iterations do not touch (the *set-up part*). Without it, a model would have to
+count that part with the first, and a pixel's whole gain from the fixed estimate would look
+like a gain of the iterations. It is convex in ``n`` like the first, so ``V`` stays jointly
+convex, and the KKT condition gains the matching term.
 :func:`round_pixel_counts` makes integer counts that stay within the budget.
 """
 
@@ -67,7 +76,7 @@ def _per_pixel(name: str, values, shape=None) -> np.ndarray:
 
 
 class PixelVarianceModel:
-    """``V(n, M) = sum_p q_p (d_p / n_p + 1 / (A_p(n) + B_p(M)))`` over the covered pixels (eq. (C.2)).
+    """``V(n, M) = sum_p q_p (d_p / n_p + 1 / (A_p(n) + B_p(M)) + 1 / (A2_p(n) + e_p))`` over the covered pixels.
 
     ``precision_sampler`` is ``a_p`` (samples' inverse variance of the part both techniques
     render, at one sample per pixel everywhere), ``precision_iteration`` ``b_p``;
@@ -76,37 +85,52 @@ class PixelVarianceModel:
     the variance of the iteration's fixed part (default 0); ``sampler_global_variance`` is
     ``g_p <= 1 / a_p``, the part of the sampler's per-sample variance that falls with the
     mean count rather than the pixel's own (default 0, when ``A_p = n_p a_p``; ignored where
-    ``a_p = 0``). A pixel with ``a_p = b_p = d_p = 0`` has no variance estimate and leaves the
-    objective (it is constant). Counts are ordered ``(n_1, ..., n_P, M)``:
+    ``a_p = 0``). ``setup_precision_sampler`` (``a2_p``), ``setup_global_variance`` (``g2_p``)
+    and ``setup_precision`` (``e_p``) describe the set-up part (module docstring; default
+    absent). A pixel with ``a_p = b_p = d_p = a2_p = e_p = 0`` has no variance estimate and
+    leaves the objective (it is constant). Counts are ordered ``(n_1, ..., n_P, M)``:
     ``technique_count = P + 1``, as the generic solvers expect. ``value`` is ``inf`` where a
     covered pixel gets no sample it needs (``n_p = 0`` with ``d_p > 0``, or no sample at all).
     """
 
     def __init__(self, precision_sampler, precision_iteration, importance=None, exclusive_variance=None,
-                 iteration_floor=None, sampler_global_variance=None):
+                 iteration_floor=None, sampler_global_variance=None, setup_precision_sampler=None,
+                 setup_precision=None, setup_global_variance=None):
         a = _per_pixel("precision_sampler", precision_sampler)
         b = _per_pixel("precision_iteration", precision_iteration, a.shape)
         q = np.ones_like(a) if importance is None else _per_pixel("importance", importance, a.shape)
         d = np.zeros_like(a) if exclusive_variance is None else _per_pixel("exclusive_variance", exclusive_variance,
                                                                           a.shape)
         f = np.zeros_like(a) if iteration_floor is None else _per_pixel("iteration_floor", iteration_floor, a.shape)
-        g = np.zeros_like(a) if sampler_global_variance is None else _per_pixel(
-            "sampler_global_variance", sampler_global_variance, a.shape)
-        whole = 1.0 / np.where(a > 0, a, 1.0)
-        g = np.where(a > 0, g, 0.0)
-        if np.any(g > whole * (1 + 1e-12)):
-            raise ValueError("sampler_global_variance: expected at most the whole per-sample variance "
-                             "1 / precision_sampler per pixel")
-        self.f, self.g = f, g
-        # the variance only the pixel's own samples remove; a pixel all of whose variance were
-        # global would gain nothing from its own samples, which no count can express: kept at 1e-12 of the whole
-        own = np.where(a > 0, np.maximum(whole - g, 1e-12 * whole), 0.0)
-        self.c = np.where(a > 0, 1.0 / np.where(a > 0, own, 1.0), 0.0)
-        self.covered = (a > 0) | (b > 0) | (d > 0)
+        zeros = np.zeros_like(a)
+        g = zeros if sampler_global_variance is None else _per_pixel("sampler_global_variance",
+                                                                    sampler_global_variance, a.shape)
+        a2 = zeros if setup_precision_sampler is None else _per_pixel("setup_precision_sampler",
+                                                                     setup_precision_sampler, a.shape)
+        e = zeros if setup_precision is None else _per_pixel("setup_precision", setup_precision, a.shape)
+        g2 = zeros if setup_global_variance is None else _per_pixel("setup_global_variance", setup_global_variance,
+                                                                   a.shape)
+        self.f = f
+        self.c, self.g = self._own_precision("sampler_global_variance", a, g)
+        self.c2, self.g2 = self._own_precision("setup_global_variance", a2, g2)
+        self.covered = (a > 0) | (b > 0) | (d > 0) | (a2 > 0) | (e > 0)
+        self.a2, self.e = a2, e
         self.a, self.b, self.q = a, b, np.where(self.covered, q, 0.0)
         self.d = np.where(self.covered, d, 0.0)
         self.pixel_count = a.shape[0]
         self.technique_count = self.pixel_count + 1
+
+    @staticmethod
+    def _own_precision(name: str, a: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(c, g)``: the precision ``1 / (1 / a - g)`` of one own sample, and ``g`` kept only where ``a > 0``."""
+        whole = 1.0 / np.where(a > 0, a, 1.0)
+        g = np.where(a > 0, g, 0.0)
+        if np.any(g > whole * (1 + 1e-12)):
+            raise ValueError(f"{name}: expected at most the whole per-sample variance (1 / its precision) per pixel")
+        # the variance only the pixel's own samples remove; a pixel all of whose variance were
+        # global would gain nothing from its own samples, which no count can express: kept at 1e-12 of the whole
+        own = np.where(a > 0, np.maximum(whole - g, 1e-12 * whole), 0.0)
+        return np.where(a > 0, 1.0 / np.where(a > 0, own, 1.0), 0.0), g
 
     def _split(self, counts) -> tuple[np.ndarray, float]:
         counts = np.asarray(counts, dtype=np.float64)
@@ -115,9 +139,10 @@ class PixelVarianceModel:
         return counts[:-1], float(counts[-1])
 
     def pixel_variances(self, counts) -> np.ndarray:
-        """``d_p / n_p + 1 / (A_p(n) + B_p(M))`` per pixel (0 uncovered, inf where a needed sample is missing)."""
+        """``d_p / n_p + 1 / (A_p(n) + B_p(M)) + 1 / (A2_p(n) + e_p)`` per pixel (0 uncovered, inf where a needed
+        sample is missing)."""
         n, m = self._split(counts)
-        return np.where(self.covered, self._exclusive(n) + self._shared(n, m), 0.0)
+        return np.where(self.covered, self._exclusive(n) + self._shared(n, m) + self._setup(n), 0.0)
 
     def sampler_precision(self, sampler_counts) -> np.ndarray:
         """``A_p = 1 / ((1 / a_p - g_p) / n_p + g_p / n_mean)``, ``n_p a_p`` without global variance (eq. (C.1a))."""
@@ -137,6 +162,19 @@ class PixelVarianceModel:
         shared_part = (self.a > 0) | (self.b > 0)
         inverse = np.where(precision > 0, 1.0 / np.where(precision > 0, precision, 1.0), np.inf)
         return np.where(shared_part, inverse, 0.0)
+
+    def setup_sampler_precision(self, sampler_counts) -> np.ndarray:
+        """``A2_p``: the sampler's precision of the set-up part, of the form of (C.1a)."""
+        n = np.asarray(sampler_counts, dtype=np.float64)
+        mean_count = float(n.mean())
+        k2 = self.g2 / mean_count if mean_count > 0 else np.zeros_like(self.g2)
+        return n * self.c2 / (1.0 + k2 * self.c2 * n)
+
+    def _setup(self, n: np.ndarray) -> np.ndarray:
+        precision = self.setup_sampler_precision(n) + self.e
+        present = (self.a2 > 0) | (self.e > 0)
+        inverse = np.where(precision > 0, 1.0 / np.where(precision > 0, precision, 1.0), np.inf)
+        return np.where(present, inverse, 0.0)
 
     def iteration_precision(self, iterations: float) -> np.ndarray:
         """``B_p(M) = M b_p / (1 + f_p b_p M)``: the precision of ``M`` iterations with their fixed part."""
@@ -170,9 +208,19 @@ class PixelVarianceModel:
             own_slope = self.c / (1.0 + self.c * self.g * self.pixel_count)
         # dA_p / dn_mean = A_p^2 g_p / n_mean^2, shared by every count through n_mean = sum n / P
         through_mean = -float(np.sum(squared * own * own * self.g)) / mean_count**2 if mean_count > 0 else 0.0
+        # the set-up part, of the same form with its own precisions and no iteration in it
+        k2 = self.g2 / mean_count if mean_count > 0 else np.zeros_like(self.g2)
+        own2 = n * self.c2 / (1.0 + k2 * self.c2 * n)
+        setup = self._setup(n)
+        squared2 = self.q * setup * setup
+        if mean_count > 0:
+            own_slope2 = self.c2 / (1.0 + k2 * self.c2 * n) ** 2
+            through_mean -= float(np.sum(squared2 * own2 * own2 * self.g2)) / mean_count**2
+        else:
+            own_slope2 = self.c2 / (1.0 + self.c2 * self.g2 * self.pixel_count)
         slope = self.b / (1.0 + self.f * self.b * m) ** 2
-        return value, np.append(-squared * own_slope - exclusive + through_mean / self.pixel_count,
-                                -float(np.sum(squared * slope)))
+        return value, np.append(-squared * own_slope - squared2 * own_slope2 - exclusive
+                                + through_mean / self.pixel_count, -float(np.sum(squared * slope)))
 
 
 @dataclass(frozen=True)
@@ -197,8 +245,8 @@ def water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: flo
     global variance): ``n_p = max(0, (mu sqrt(q_p c_p) - B_p) / c_p')``. Without exclusive
     variance it is exact: the breakpoints ``mu_p = B_p(M) / sqrt(q_p c_p)`` where pixel ``p``
     starts to get samples are sorted, and ``mu`` is solved on the linear piece that spends the
-    budget. With it, :func:`_kkt_counts` solves every pixel's KKT condition for the
-    multiplier that spends the budget.
+    budget. With it, or with a set-up part, :func:`_kkt_counts` solves every pixel's KKT
+    condition for the multiplier that spends the budget.
     """
     return _water_fill(model, iterations, sampler_budget, cost_sampler, 0.0)[0]
 
@@ -213,14 +261,17 @@ def _water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: fl
     """
     total = sampler_budget / cost_sampler
     n = np.zeros(model.pixel_count)
-    useful = ((model.a > 0) | (model.d > 0)) & (model.q > 0)
+    useful = ((model.a > 0) | (model.d > 0) | (model.a2 > 0)) & (model.q > 0)
     if total <= 0 or not useful.any():
         return n, 0.0
     m_all = model.iteration_precision(iterations)
-    steep_all = model.c * (1.0 + model._global_part(total / model.pixel_count) * m_all)  # c_p'
-    if np.any(model.d[useful] > 0):
-        c, steep, m, q, d = (np.ascontiguousarray(x[useful]) for x in (model.c, steep_all, m_all, model.q, model.d))
-        n[useful], multiplier = _kkt_counts(c, steep, m, q, d, total, guess)
+    mean_count = total / model.pixel_count
+    steep_all = model.c * (1.0 + model._global_part(mean_count) * m_all)  # c_p'
+    if np.any(model.d[useful] > 0) or np.any(model.a2[useful] > 0):
+        steep2_all = model.c2 * (1.0 + model.g2 / mean_count * model.e)  # the set-up part's c2_p'
+        c, steep, m, q, d, c2, steep2, e = (np.ascontiguousarray(x[useful]) for x in (
+            model.c, steep_all, m_all, model.q, model.d, model.c2, steep2_all, model.e))
+        n[useful], multiplier = _kkt_counts(c, steep, m, q, d, c2, steep2, e, total, guess)
         return n, multiplier
     c, steep, q = model.c[useful], steep_all[useful], model.q[useful]
     slope = np.sqrt(q * c) / steep
@@ -240,32 +291,53 @@ def _water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: fl
 
 
 @jit
-def _pixel_count(c, steep, m, q, d, multiplier):
-    """Root ``n >= 0`` of ``g(n) = q (d / n^2 + c / (n c' + m)^2) = multiplier`` and ``dn / d multiplier``.
+def _shared_term(c, steep, m, n):
+    """``(c / (n c' + m)^2, its derivative's magnitude / 2)``, zeros without a precision ``c``."""
+    if c <= 0.0:
+        return 0.0, 0.0
+    s = n * steep + m
+    return c / (s * s), c * steep / (s * s * s)
+
+
+@jit
+def _pixel_count(c, steep, m, q, d, c2, steep2, e, multiplier):
+    """Root ``n >= 0`` of ``g(n) = q (d / n^2 + c / (n c' + m)^2 + c2 / (n c2' + e)^2) = multiplier``, and
+    ``dn / d multiplier``.
 
     ``c`` is the precision of one own sample, ``steep`` its slope ``c'`` at the mean count
     (``c' = c (1 + k m)``: ``c / (n c' + m)^2`` is ``A'(n) / (A(n) + m)^2`` for
-    ``A(n) = n c / (1 + k c n)``), ``m`` the iteration's precision ``B_p(M)``. ``g`` is
-    decreasing and convex, so Newton steps from a point below the root rise monotonically to
-    it; the start is the larger of the roots of either term alone. Where even ``n = 0`` is
-    too many the count is 0 (and so is its derivative).
+    ``A(n) = n c / (1 + k c n)``), ``m`` the iteration's precision ``B_p(M)``; ``c2``,
+    ``steep2`` and ``e`` are the set-up part's alike, with the fixed estimate's precision
+    ``e``. ``g`` is decreasing and convex, so Newton steps from a point below the root rise
+    monotonically to it; the start is the largest of the roots of each term alone. Where even
+    ``n = 0`` is too many the count is 0 (and so is its derivative).
     """
-    if d <= 0.0:
+    if d <= 0.0 and c2 <= 0.0:
         if c <= 0.0:
             return 0.0, 0.0
         n = (math.sqrt(q * c / multiplier) - m) / steep
         if n <= 0.0:
             return 0.0, 0.0
         return n, -0.5 * (n + m / steep) / multiplier
-    n = math.sqrt(q * d / multiplier)
+    n = math.sqrt(q * d / multiplier) if d > 0.0 else 0.0
     if c > 0.0:
         n = max(n, (math.sqrt(q * c / multiplier) - m) / steep)
+    if c2 > 0.0:
+        n = max(n, (math.sqrt(q * c2 / multiplier) - e) / steep2)
+    if d <= 0.0 and not ((c > 0.0 and m <= 0.0) or (c2 > 0.0 and e <= 0.0)):
+        # no term grows without bound as n falls to 0: the count may be 0
+        shared, _ = _shared_term(c, steep, m, 0.0)
+        setup, _ = _shared_term(c2, steep2, e, 0.0)
+        if q * (shared + setup) <= multiplier:
+            return 0.0, 0.0
+        n = max(n, 0.0)
     slope = -1.0
     for _ in range(100):
-        s = n * steep + m
-        shared, shared_slope = (c / (s * s), c * steep / (s * s * s)) if c > 0.0 else (0.0, 0.0)
-        g = q * (d / (n * n) + shared) - multiplier
-        slope = -2.0 * q * (d / (n * n * n) + shared_slope)
+        shared, shared_slope = _shared_term(c, steep, m, n)
+        setup, setup_slope = _shared_term(c2, steep2, e, n)
+        exclusive, exclusive_slope = (d / (n * n), d / (n * n * n)) if d > 0.0 else (0.0, 0.0)
+        g = q * (exclusive + shared + setup) - multiplier
+        slope = -2.0 * q * (exclusive_slope + shared_slope + setup_slope)
         step = -g / slope
         n += step
         if step <= 1e-14 * n:
@@ -274,20 +346,20 @@ def _pixel_count(c, steep, m, q, d, multiplier):
 
 
 @parallel_jit
-def _pixel_counts(c, steep, m, q, d, multiplier, n, slopes):
+def _pixel_counts(c, steep, m, q, d, c2, steep2, e, multiplier, n, slopes):
     """Every pixel's :func:`_pixel_count` at ``multiplier`` into ``n`` and ``slopes``, pixels on the threads."""
     for p in prange(c.shape[0]):
-        n[p], slopes[p] = _pixel_count(c[p], steep[p], m[p], q[p], d[p], multiplier)
+        n[p], slopes[p] = _pixel_count(c[p], steep[p], m[p], q[p], d[p], c2[p], steep2[p], e[p], multiplier)
 
 
 @jit
-def _counts_at(c, steep, m, q, d, multiplier, n, slopes):
+def _counts_at(c, steep, m, q, d, c2, steep2, e, multiplier, n, slopes):
     """Every pixel's :func:`_pixel_count` at ``multiplier`` into ``n``; their sum and its derivative.
 
     The roots are found in parallel, the sums taken in pixel order, so the counts do not
     depend on the thread count.
     """
-    _pixel_counts(c, steep, m, q, d, multiplier, n, slopes)
+    _pixel_counts(c, steep, m, q, d, c2, steep2, e, multiplier, n, slopes)
     total, derivative = 0.0, 0.0
     for p in range(c.shape[0]):
         total += n[p]
@@ -296,7 +368,7 @@ def _counts_at(c, steep, m, q, d, multiplier, n, slopes):
 
 
 @jit
-def _kkt_counts(c, steep, m, q, d, total, guess):
+def _kkt_counts(c, steep, m, q, d, c2, steep2, e, total, guess):
     """Counts that meet every pixel's KKT condition and sum to ``total`` (``m = B(M)``), and ``L``.
 
     The sum of the counts falls monotonically with the multiplier ``L``: a bracket (around
@@ -308,19 +380,22 @@ def _kkt_counts(c, steep, m, q, d, total, guess):
     if guess > 0.0:
         high, low = 1.25 * guess, 0.8 * guess
     else:
-        # n_p <= sqrt(q_p (d_p + c_p / c_p'^2) / L): at the L where those bounds sum to total, the counts are short
+        # n_p <= sqrt(q_p (d_p + c_p / c_p'^2 + c2_p / c2_p'^2) / L): at the L where those bounds sum to
+        # total, the counts are short
         bound = 0.0
         for p in range(c.shape[0]):
-            bound += math.sqrt(q[p] * (d[p] + (c[p] / (steep[p] * steep[p]) if c[p] > 0.0 else 0.0)))
+            shared = c[p] / (steep[p] * steep[p]) if c[p] > 0.0 else 0.0
+            setup = c2[p] / (steep2[p] * steep2[p]) if c2[p] > 0.0 else 0.0
+            bound += math.sqrt(q[p] * (d[p] + shared + setup))
         high = (bound / total) ** 2
         low = 0.5 * high
-    while _counts_at(c, steep, m, q, d, low, n, slopes)[0] < total:
+    while _counts_at(c, steep, m, q, d, c2, steep2, e, low, n, slopes)[0] < total:
         low *= 0.25
-    while _counts_at(c, steep, m, q, d, high, n, slopes)[0] > total:
+    while _counts_at(c, steep, m, q, d, c2, steep2, e, high, n, slopes)[0] > total:
         high *= 4.0
     multiplier = math.sqrt(low * high)
     for _ in range(200):
-        found, derivative = _counts_at(c, steep, m, q, d, multiplier, n, slopes)
+        found, derivative = _counts_at(c, steep, m, q, d, c2, steep2, e, multiplier, n, slopes)
         error = found - total
         if abs(error) <= 1e-12 * total:
             break
@@ -333,7 +408,7 @@ def _kkt_counts(c, steep, m, q, d, total, guess):
         multiplier = proposal if low < proposal < high else math.sqrt(low * high)
         if high <= low * (1.0 + 1e-15):
             break
-    found = _counts_at(c, steep, m, q, d, multiplier, n, slopes)[0]
+    found = _counts_at(c, steep, m, q, d, c2, steep2, e, multiplier, n, slopes)[0]
     for p in range(c.shape[0]):
         n[p] *= total / found  # remove the last drift
     return n, multiplier
@@ -351,7 +426,7 @@ def solve_pixels(model: PixelVarianceModel, cost_sampler: float, cost_iteration:
     if not model.covered.any():
         raise ValueError("solve_pixels: no pixel has a variance estimate from either technique")
     most = budget / cost_iteration
-    if np.any(model.d > 0):
+    if np.any(model.d > 0) or np.any((model.a2 > 0) & (model.e <= 0)):
         most *= 1.0 - 1e-9  # pixels with exclusive variance need some samples
 
     solved: dict[float, tuple[float, np.ndarray]] = {}  # M -> (V, n): each M is solved once

@@ -465,30 +465,41 @@ def test_the_bdpt_blocks_hold_equal_shares_of_the_samples():
 
 
 def count_aware_objective(pilot, plan):
-    """(C.2) with BDPT's precision of :func:`bdpt_precision` (C.1a), the model the weights use, for ``plan``'s counts."""
+    """(C.2) as the prefix weights have it, for ``plan``'s counts: BDPT's precisions of :func:`bdpt_precision`
+    (C.1a); the smooth class weighed against the iterations (the squared bias their floor), the direct class
+    against the first shot at the eye, which no iteration changes."""
     rate, iterations = plan.bdpt_rate, plan.iterations_rate
-    own = bdpt_precision(rate, plan.precision_bdpt, pilot.var_splats, float(rate.mean()))
-    b, f = plan.precision_bundles, pilot.var_fixed
+    mean_count = float(rate.mean())
+    own = bdpt_precision(rate, plan.precision_bdpt, pilot.var_smooth_splats, mean_count)
+    b, f = plan.precision_bundles, pilot.var_bias
     total = own + iterations * b / (1.0 + f * b * iterations)
     shared = np.where((plan.precision_bdpt > 0) | (b > 0), 1.0 / total, 0.0)
+    direct = bdpt_precision(rate, precisions(pilot.var_direct), pilot.var_direct_splats, mean_count)
+    first_shot = precisions(pilot.var_first_shot, pilot.var_direct)
+    setup = np.where((direct > 0) | (first_shot > 0), 1.0 / (direct + first_shot), 0.0)
     exclusive = np.where(pilot.var_specular > 0, pilot.var_specular / np.where(rate > 0, rate, 1.0), 0.0)
-    return float(np.sum((shared + exclusive) / (pilot.mean.mean(axis=2) ** 2 + RELMSE_EPSILON)))
+    return float(np.sum((shared + setup + exclusive) / (pilot.mean.mean(axis=2) ** 2 + RELMSE_EPSILON)))
 
 
 def test_the_plan_minimises_the_count_aware_objective(mixed):
     """The solver's objective is (C.1a)'s, splats falling with the mean count; a splat-blind plan does worse under it."""
     engine = CombinedRenderer(mixed, **SMALL, cost_bdpt=1e-5, cost_iteration=1e-4)
     pilot = engine.run_pilot()
-    pilot.var_splats = 0.9 * np.where(np.isfinite(pilot.var_bdpt), pilot.var_bdpt, 0.0)  # splats: most of the variance
+    # splats: most of the variance of either class
+    pilot.var_smooth_splats = 0.9 * np.where(np.isfinite(pilot.var_smooth), pilot.var_smooth, 0.0)
+    pilot.var_direct_splats = 0.9 * np.where(np.isfinite(pilot.var_direct), pilot.var_direct, 0.0)
     # a ray-bundle floor, so that BDPT shares the smooth class (this furnace's chain has almost no error)
-    pilot.var_fixed = np.full_like(pilot.var_fixed, 0.02)
+    pilot.var_bias = np.full_like(pilot.var_bias, 0.02)
     aware = engine.plan()
     assert aware.predicted_variance == pytest.approx(count_aware_objective(pilot, aware), rel=1e-9)
-    splats = pilot.var_splats
-    pilot.var_splats = np.zeros_like(splats)
+    splats = pilot.var_smooth_splats, pilot.var_direct_splats
+    pilot.var_smooth_splats, pilot.var_direct_splats = (np.zeros_like(part) for part in splats)
     blind = engine.plan()
-    pilot.var_splats = splats
-    assert count_aware_objective(pilot, blind) > aware.predicted_variance * (1 + 1e-5)  # deterministic: given costs
+    pilot.var_smooth_splats, pilot.var_direct_splats = splats
+    # deterministic (given costs). The gap is small here (4e-6 of the objective): this furnace's first
+    # shot is exact, so BDPT's direct class weighs nothing and the splats only move its smooth class;
+    # the counts are solved to about 1e-12 of the budget, far below it
+    assert count_aware_objective(pilot, blind) > aware.predicted_variance * (1 + 1e-6)
 
 
 def test_the_pilot_caps_grow_with_a_budget_beyond_thirty_seconds(mixed):

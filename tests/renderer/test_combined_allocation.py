@@ -18,7 +18,7 @@ from misseries.allocation.pixels import (
 seeds = st.integers(0, 2**32 - 1)
 
 
-def random_model(seed, pixels, zeros=False, exclusive=False, floor=False, splats=False):
+def random_model(seed, pixels, zeros=False, exclusive=False, floor=False, splats=False, setup=False):
     rng = np.random.default_rng(seed)
     a = rng.lognormal(0.0, 1.5, pixels)
     b = rng.lognormal(0.0, 1.5, pixels)
@@ -33,7 +33,12 @@ def random_model(seed, pixels, zeros=False, exclusive=False, floor=False, splats
     f = rng.lognormal(-2.0, 1.5, pixels) if floor else None  # the iteration's fixed part
     # BDPT's splats: up to all of a pixel's per-sample variance falls with the mean count
     g = rng.uniform(0.0, 1.0, pixels) / np.where(a > 0, a, 1.0) if splats else None
-    return PixelVarianceModel(a, b, q, d, f, g), costs
+    a2 = e = g2 = None
+    if setup:  # BDPT's direct class against the first shot: at most pixels, the first shot missing at some
+        a2 = rng.lognormal(0.0, 1.5, pixels) * (rng.random(pixels) < 0.8)
+        e = rng.lognormal(0.0, 1.5, pixels) * (rng.random(pixels) < 0.8)
+        g2 = rng.uniform(0.0, 1.0, pixels) / np.where(a2 > 0, a2, 1.0) if splats else None
+    return PixelVarianceModel(a, b, q, d, f, g, a2, e, g2), costs
 
 
 def problem_of(model, costs, budget):
@@ -42,9 +47,9 @@ def problem_of(model, costs, budget):
 
 @settings(max_examples=40)
 @given(seed=seeds, pixels=st.integers(1, 40), zeros=st.booleans(), exclusive=st.booleans(), floor=st.booleans(),
-       splats=st.booleans())
-def test_exact_solution_satisfies_kkt_and_spends_the_budget(seed, pixels, zeros, exclusive, floor, splats):
-    model, costs = random_model(seed, pixels, zeros, exclusive, floor, splats)
+       splats=st.booleans(), setup=st.booleans())
+def test_exact_solution_satisfies_kkt_and_spends_the_budget(seed, pixels, zeros, exclusive, floor, splats, setup):
+    model, costs = random_model(seed, pixels, zeros, exclusive, floor, splats, setup)
     budget = 100.0
     found = solve_pixels(model, costs[0], costs[1], budget)
     spent = costs[0] * found.sampler_counts.sum() + costs[1] * found.iterations
@@ -65,14 +70,15 @@ def test_no_worse_than_a_grid_over_the_simplex(seed, pixels, splats):
     assert found.variance <= grid.variance * (1 + 1e-9)
 
 
-VARIANTS = [(False, False, False), (True, False, False), (True, True, False), (True, True, True)]
-VARIANT_IDS = ["shared", "with-exclusive", "with-floor", "with-splats"]
+VARIANTS = [(False, False, False, False), (True, False, False, False), (True, True, False, False),
+            (True, True, True, False), (False, False, False, True), (True, True, True, True)]
+VARIANT_IDS = ["shared", "with-exclusive", "with-floor", "with-splats", "with-setup", "with-all"]
 
 
-@pytest.mark.parametrize("exclusive, floor, splats", VARIANTS, ids=VARIANT_IDS)
+@pytest.mark.parametrize("exclusive, floor, splats, setup", VARIANTS, ids=VARIANT_IDS)
 @pytest.mark.parametrize("method", ["projected-gradient", "slsqp", "mma"])
-def test_generic_solvers_agree_with_the_exact_one(method, exclusive, floor, splats):
-    model, costs = random_model(7, 12, exclusive=exclusive, floor=floor, splats=splats)
+def test_generic_solvers_agree_with_the_exact_one(method, exclusive, floor, splats, setup):
+    model, costs = random_model(7, 12, exclusive=exclusive, floor=floor, splats=splats, setup=setup)
     budget = 50.0
     exact = solve_pixels(model, costs[0], costs[1], budget)
     generic = solve(problem_of(model, costs, budget), method, max_evaluations=20000)
@@ -81,14 +87,15 @@ def test_generic_solvers_agree_with_the_exact_one(method, exclusive, floor, spla
 
 
 @settings(max_examples=40)
-@given(seed=seeds, pixels=st.integers(1, 40), floor=st.booleans(), splats=st.booleans(), start=st.floats(-6.0, 6.0))
-def test_a_warm_start_finds_the_counts_a_cold_one_does(seed, pixels, floor, splats, start):
+@given(seed=seeds, pixels=st.integers(1, 40), floor=st.booleans(), splats=st.booleans(), setup=st.booleans(),
+       start=st.floats(-6.0, 6.0))
+def test_a_warm_start_finds_the_counts_a_cold_one_does(seed, pixels, floor, splats, setup, start):
     """The search over M starts each KKT solve from the last multiplier: any start gives the same counts.
 
     ``start`` puts the warm start up to six orders of magnitude off the multiplier, either side,
     so the bracket has to widen before the Newton steps begin.
     """
-    model, costs = random_model(seed, pixels, exclusive=True, floor=floor, splats=splats)
+    model, costs = random_model(seed, pixels, exclusive=True, floor=floor, splats=splats, setup=setup)
     budget = 100.0
     cold, multiplier = _water_fill(model, 3.0, budget, costs[0], 0.0)
     warm, _ = _water_fill(model, 3.0, budget, costs[0], multiplier * 10.0**start)
@@ -113,9 +120,9 @@ def test_pixels_the_iteration_serves_well_get_no_samples():
     assert found.sampler_counts[0] > 0 and found.iterations > 0
 
 
-@pytest.mark.parametrize("exclusive, floor, splats", VARIANTS, ids=VARIANT_IDS)
-def test_gradient_matches_finite_differences(exclusive, floor, splats):
-    model, _ = random_model(3, 6, exclusive=exclusive, floor=floor, splats=splats)
+@pytest.mark.parametrize("exclusive, floor, splats, setup", VARIANTS, ids=VARIANT_IDS)
+def test_gradient_matches_finite_differences(exclusive, floor, splats, setup):
+    model, _ = random_model(3, 6, exclusive=exclusive, floor=floor, splats=splats, setup=setup)
     counts = np.random.default_rng(1).uniform(0.5, 3.0, 7)
     value, gradient = model.value_and_gradient(counts)
     step = 1e-6
@@ -125,6 +132,21 @@ def test_gradient_matches_finite_differences(exclusive, floor, splats):
         numeric = (model.value(counts + e) - model.value(counts - e)) / (2 * step)
         # central differences lose about eps * V / step of absolute precision
         assert gradient[i] == pytest.approx(numeric, rel=1e-5, abs=1e-9 * value / step)
+
+
+def test_a_setup_part_is_no_gain_of_the_iterations():
+    """A part whose other estimate is fixed for the run lowers the pixel's variance at any ``M``, the same at each.
+
+    Counted with the iterated part instead (as a floor of the iteration), its whole gain would
+    appear only with iterations, and the search would buy iterations for it.
+    """
+    setup = PixelVarianceModel([1.0], [0.5], setup_precision_sampler=[1.0], setup_precision=[4.0])
+    plain = PixelVarianceModel([1.0], [0.5])
+    for iterations in (0.0, 1.0, 10.0):
+        counts = np.array([3.0, iterations])
+        assert setup.value(counts) - plain.value(counts) == pytest.approx(1.0 / (3.0 + 4.0), rel=1e-12)
+    gradient = setup.value_and_gradient([3.0, 1.0])[1] - plain.value_and_gradient([3.0, 1.0])[1]
+    assert gradient == pytest.approx([-1.0 / 49.0, 0.0], abs=1e-15)
 
 
 def test_exclusive_variance_gets_a_pixel_samples_the_iteration_cannot_replace():

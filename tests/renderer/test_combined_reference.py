@@ -38,7 +38,12 @@ The ray bundles converge to their patch-discretized answer, not the exact one, s
 combined image carries their share times that floor as a bias (docs/combined.md, Limits):
 measured at CI scale (8 rounds, all 4 eye samples gathered per iteration), max |block z| 7.0
 for the right image (9.8 at 32 rounds), against 110 (dropped) and 37 (excess) for the wrong
-ones (263 and 54 at 32 rounds). CI scale runs about 20 s.
+ones (263 and 54 at 32 rounds). CI scale runs about 20 s. Since the plan weighs the paths of
+two segments apart (twenty-sixth session) it buys fewer iterations here, and the given
+iteration cost is 1e-3 s instead of 4e-3 s, so that the ray bundles keep a real share (at
+4e-3, 0.018 of the image with ``glossy_first="bdpt"``): at CI scale the ray bundles' share
+was then 0.54 / 0.31 (``glossy_first`` bundles / bdpt), max |block z| 8.1 / 5.0 for the right
+image, 142 / 220 (dropped) and 76 / 63 (excess) for the wrong ones.
 """
 
 import math
@@ -59,7 +64,7 @@ NAME = "cornell-glossy"
 BINNING = 4
 RENDERS = 8
 OPTIONS = dict(patches=600, lines=64, eye_spp=4, eye_per_iteration=4, burn_in=8, pilot_spp=4, pilot_iterations=16,
-               cost_bdpt=2e-5, cost_iteration=4e-3)
+               cost_bdpt=2e-5, cost_iteration=1e-3)
 
 
 def block_threshold(block_channels: int) -> float:
