@@ -43,10 +43,10 @@ def is_mirror(scene, tri):
 def through_mirrors(scene, o, d, stack, follow):
     """The closest hit along ``(o, d)``, carried on through mirrors when ``follow``.
 
-    Returns ``(tri, b1, b2, d, throughput, mirrors)``: the hit triangle (-1 for nothing: the
-    ray left the scene, a mirror reflected nothing towards it, or the chain was longer than
-    :data:`MAX_MIRRORS`), its barycentrics, the direction that arrived there, the mirrors'
-    reflectance product (RGB) and their count. The reflection is the BDPT camera walk's own
+    Returns ``(tri, b1, b2, d, throughput)``: the hit triangle (-1 for nothing: the ray left
+    the scene, a mirror reflected nothing towards it, or the chain was longer than
+    :data:`MAX_MIRRORS`), its barycentrics, the direction that arrived there and the mirrors'
+    reflectance product (RGB). The reflection is the BDPT camera walk's own
     (:func:`renderer.kernels.bsdf.bsdf_sample` in the shading frame, the origin offset alike).
     """
     mesh = scene.mesh
@@ -55,15 +55,15 @@ def through_mirrors(scene, o, d, stack, follow):
     while True:
         tri, _, b1, b2 = closest_hit(scene.bvh, o, d, 0.0, np.inf, stack)
         if tri < 0 or not follow or not is_mirror(scene, tri):
-            return tri, b1, b2, d, throughput, mirrors
+            return tri, b1, b2, d, throughput
         if mirrors == MAX_MIRRORS:
-            return -1, 0.0, 0.0, d, throughput, mirrors
+            return -1, 0.0, 0.0, d, throughput
         x, n_g, n_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
         frame = frame_from_normal(n_s)
         wo, weight, _, _ = bsdf_sample(scene.materials, mesh.material[tri], to_local(frame, vec.neg(d)), 0.0, 0.0,
                                        0.0)
         if vec.is_black(weight):
-            return -1, 0.0, 0.0, d, throughput, mirrors
+            return -1, 0.0, 0.0, d, throughput
         throughput = vec.mul(throughput, weight)
         mirrors += 1
         d = to_world(frame, wo)

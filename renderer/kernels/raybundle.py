@@ -44,7 +44,7 @@ from numba import prange
 
 from . import vec
 from .bsdf import bsdf_eval
-from .bvh import all_hits, closest_hit, new_stack
+from .bvh import all_hits, new_stack
 from .camera import generate_ray
 from .data import KernelScene
 from .firstshot import first_shot_reflected
@@ -93,7 +93,7 @@ class EyeSamples(NamedTuple):
     vertex_weight: np.ndarray  # [S, 3] barycentric weights on them
     normal_g: np.ndarray  # [S, 3] geometric normal of the hit's triangle (front side)
     normal_s: np.ndarray  # [S, 3] shading normal at the hit (front side)
-    to_eye: np.ndarray  # [S, 3] unit direction from the hit to the camera
+    to_eye: np.ndarray  # [S, 3] unit direction from the hit towards the viewer (the camera, or the last mirror)
     emission: np.ndarray  # [S, 3] radiance emitted towards the camera
     position: np.ndarray  # [S, 3] the hit point
     throughput: np.ndarray  # [S, 3] reflectance of the mirrors the eye's ray came through (1: none)
@@ -734,7 +734,7 @@ def _eye_sample(scene, bundle, pixel, k, eye_spp, s, seed, stack, patch, triangl
     u = uniform(key, 0) + radical_inverse_2(k)
     v = uniform(key, 1) + sobol_2(k)
     o, d = generate_ray(cam, pixel // cam.width, pixel % cam.width, u - math.floor(u), v - math.floor(v))
-    tri, b1, b2, d, mirrored, _ = through_mirrors(scene, o, d, stack, follow)
+    tri, b1, b2, d, mirrored = through_mirrors(scene, o, d, stack, follow)
     patch[s] = -1
     triangle[s] = max(tri, 0)
     side[s] = 0
@@ -825,7 +825,7 @@ def _emission_parallel(mesh, materials, emitters, bvh, lights, camera, max_depth
                 v = uniform(key, 1) + sobol_2(k)
                 o, d = generate_ray(camera, pixel // camera.width, pixel % camera.width, u - math.floor(u),
                                     v - math.floor(v))
-                tri, b1, b2, d, mirrored, _ = through_mirrors(scene, o, d, stack, follow)
+                tri, b1, b2, d, mirrored = through_mirrors(scene, o, d, stack, follow)
                 if tri < 0 or mesh.emitter[tri] < 0:
                     continue
                 _, n_g, n_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
