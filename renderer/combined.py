@@ -141,7 +141,6 @@ def precisions(variance: np.ndarray, reference: np.ndarray | None = None) -> np.
     """
     variance = np.asarray(variance, dtype=np.float64)
     known = np.isfinite(variance) & (variance >= 0)
-    positive = known & (variance > 0)
     floor = 1.0
     for scale in (variance, reference):
         usable = None if scale is None else np.isfinite(scale) & (scale > 0)
@@ -150,6 +149,12 @@ def precisions(variance: np.ndarray, reference: np.ndarray | None = None) -> np.
             break
     safe = np.where(known, np.maximum(variance, floor), 1.0)
     return np.where(known, 1.0 / safe, 0.0)
+
+
+def first_shot_precision(pilot: Pilot, variance: np.ndarray | None = None) -> np.ndarray:
+    """The precision of the ray bundles' first shot at the eye (``variance``, default the pilot's), against BDPT's
+    direct class: where the first shot is exact everywhere, :func:`precisions` floors it on that class's scale."""
+    return precisions(pilot.var_first_shot if variance is None else variance, pilot.var_direct)
 
 
 def _splat_part(splats: np.ndarray, precision: np.ndarray) -> np.ndarray:
@@ -327,7 +332,7 @@ class Pilot:
     var_bdpt: np.ndarray  # per-sample variance of BDPT's smooth and direct classes together (the plan's), [H, W]
     var_specular: np.ndarray  # per-sample variance BDPT's specular class adds, var(D + S + X) - var(S + X), [H, W]
     var_bundles: np.ndarray  # per-iteration variance of the ray-bundle image, [H, W]
-    var_fixed: np.ndarray  # the plan's iteration floor: var_first_shot + var_bias, [H, W]
+    var_fixed: np.ndarray  # the seed weights' plan's iteration floor: var_first_shot + var_bias, [H, W]
     var_first_shot: np.ndarray  # variance of the ray bundles' first shot at the eye (fixed for the run), [H, W]
     var_first_shot_light: np.ndarray  # its light-sample part (an upper bound), [H, W]
     var_bias: np.ndarray  # squared bias of the rest of the ray-bundle image (their patch limit), [H, W]
@@ -842,7 +847,7 @@ class CombinedRenderer:
             a = precisions(pilot.var_smooth)
             floor, splats = pilot.var_bias, pilot.var_smooth_splats
             a2 = precisions(pilot.var_direct)
-            first_shot = precisions(pilot.var_first_shot, pilot.var_direct)
+            first_shot = first_shot_precision(pilot)
             setup = dict(setup_precision_sampler=a2.ravel(), setup_precision=first_shot.ravel(),
                          setup_global_variance=_splat_part(pilot.var_direct_splats, a2).ravel())
         else:
@@ -892,8 +897,8 @@ class CombinedRenderer:
         while done < self.first_shot_most:  # levels of 4 times the pairs, each where it pays
             more = min(4 * done, self.first_shot_most)
             saved = pilot.var_first_shot_light * (1.0 - done / more)
-            before = direct + precisions(pilot.var_first_shot, pilot.var_direct)
-            after = direct + precisions(pilot.var_first_shot - saved, pilot.var_direct)
+            before = direct + first_shot_precision(pilot)
+            after = direct + first_shot_precision(pilot, pilot.var_first_shot - saved)
             gain = q * (1.0 / np.where(before > 0, before, np.inf) - 1.0 / np.where(after > 0, after, np.inf))
             refined = candidates & (gain > per_second * seconds_per_pair * (more - done))
             if not refined.any():
@@ -1063,7 +1068,7 @@ class CombinedRenderer:
         smooth = bdpt_precision(bdpt_rate, precisions(pilot.var_smooth), pilot.var_smooth_splats, mean_count)
         direct = bdpt_precision(bdpt_rate, precisions(pilot.var_direct), pilot.var_direct_splats, mean_count)
         return (prefix_weight(smooth, float(self.bundle_iterations), self.planned.precision_bundles, pilot.var_bias),
-                prefix_weight(direct, 1.0, precisions(pilot.var_first_shot, pilot.var_direct)))
+                prefix_weight(direct, 1.0, first_shot_precision(pilot)))
 
     def _pooled_bdpt(self, w, w_direct, part: str) -> np.ndarray:
         """Per-sample variance of the pilot's ``D + w S + w_direct X`` [H, W, 3], pooled over the pilot's pixels.

@@ -147,34 +147,18 @@ class PixelVarianceModel:
     def sampler_precision(self, sampler_counts) -> np.ndarray:
         """``A_p = 1 / ((1 / a_p - g_p) / n_p + g_p / n_mean)``, ``n_p a_p`` without global variance (eq. (C.1a))."""
         n = np.asarray(sampler_counts, dtype=np.float64)
-        return self._sampler_precision(n, self._global_part(float(n.mean())))
-
-    def _global_part(self, mean_count: float) -> np.ndarray:
-        """``k_p = g_p / n_mean``: the sampler's variance that no own sample removes, at this mean count."""
-        return self.g / mean_count if mean_count > 0 else np.zeros_like(self.g)
-
-    def _sampler_precision(self, n: np.ndarray, k: np.ndarray) -> np.ndarray:
-        """``n c_p / (1 + k_p c_p n)``, 0 where the pixel has no sample or the sampler no precision."""
-        return n * self.c / (1.0 + k * self.c * n)
-
-    def _shared(self, n: np.ndarray, m: float) -> np.ndarray:
-        precision = self.sampler_precision(n) + self.iteration_precision(m)
-        shared_part = (self.a > 0) | (self.b > 0)
-        inverse = np.where(precision > 0, 1.0 / np.where(precision > 0, precision, 1.0), np.inf)
-        return np.where(shared_part, inverse, 0.0)
+        return _counts_precision(n, self.c, _global_part(self.g, float(n.mean())))
 
     def setup_sampler_precision(self, sampler_counts) -> np.ndarray:
         """``A2_p``: the sampler's precision of the set-up part, of the form of (C.1a)."""
         n = np.asarray(sampler_counts, dtype=np.float64)
-        mean_count = float(n.mean())
-        k2 = self.g2 / mean_count if mean_count > 0 else np.zeros_like(self.g2)
-        return n * self.c2 / (1.0 + k2 * self.c2 * n)
+        return _counts_precision(n, self.c2, _global_part(self.g2, float(n.mean())))
+
+    def _shared(self, n: np.ndarray, m: float) -> np.ndarray:
+        return _inverse(self.sampler_precision(n) + self.iteration_precision(m), (self.a > 0) | (self.b > 0))
 
     def _setup(self, n: np.ndarray) -> np.ndarray:
-        precision = self.setup_sampler_precision(n) + self.e
-        present = (self.a2 > 0) | (self.e > 0)
-        inverse = np.where(precision > 0, 1.0 / np.where(precision > 0, precision, 1.0), np.inf)
-        return np.where(present, inverse, 0.0)
+        return _inverse(self.setup_sampler_precision(n) + self.e, (self.a2 > 0) | (self.e > 0))
 
     def iteration_precision(self, iterations: float) -> np.ndarray:
         """``B_p(M) = M b_p / (1 + f_p b_p M)``: the precision of ``M`` iterations with their fixed part."""
@@ -197,30 +181,46 @@ class PixelVarianceModel:
             return float("inf"), np.full(self.technique_count, np.nan)
         n, m = self._split(counts)
         mean_count = float(n.mean())
-        k = self._global_part(mean_count)
-        own = self._sampler_precision(n, k)
         shared = self._shared(n, m)
-        squared = self.q * shared * shared
-        exclusive = np.where(self.d > 0, self.q * self.d / np.where(n > 0, n, 1.0) ** 2, 0.0)
-        if mean_count > 0:
-            own_slope = self.c / (1.0 + k * self.c * n) ** 2  # dA_p / dn_p
-        else:  # no sample anywhere: one more at p is the mean count's only sample, n_mean = n_p / P
-            own_slope = self.c / (1.0 + self.c * self.g * self.pixel_count)
-        # dA_p / dn_mean = A_p^2 g_p / n_mean^2, shared by every count through n_mean = sum n / P
-        through_mean = -float(np.sum(squared * own * own * self.g)) / mean_count**2 if mean_count > 0 else 0.0
+        own_slope, through_mean = self._count_slopes(n, mean_count, self.c, self.g, shared)
         # the set-up part, of the same form with its own precisions and no iteration in it
-        k2 = self.g2 / mean_count if mean_count > 0 else np.zeros_like(self.g2)
-        own2 = n * self.c2 / (1.0 + k2 * self.c2 * n)
-        setup = self._setup(n)
-        squared2 = self.q * setup * setup
-        if mean_count > 0:
-            own_slope2 = self.c2 / (1.0 + k2 * self.c2 * n) ** 2
-            through_mean -= float(np.sum(squared2 * own2 * own2 * self.g2)) / mean_count**2
-        else:
-            own_slope2 = self.c2 / (1.0 + self.c2 * self.g2 * self.pixel_count)
+        own_slope2, through_mean2 = self._count_slopes(n, mean_count, self.c2, self.g2, self._setup(n))
+        exclusive = np.where(self.d > 0, self.q * self.d / np.where(n > 0, n, 1.0) ** 2, 0.0)
         slope = self.b / (1.0 + self.f * self.b * m) ** 2
-        return value, np.append(-squared * own_slope - squared2 * own_slope2 - exclusive
-                                + through_mean / self.pixel_count, -float(np.sum(squared * slope)))
+        through = (through_mean + through_mean2) / self.pixel_count
+        return value, np.append(-own_slope - own_slope2 - exclusive - through,
+                                -float(np.sum(self.q * shared * shared * slope)))
+
+    def _count_slopes(self, n: np.ndarray, mean_count: float, c: np.ndarray, g: np.ndarray,
+                      variance: np.ndarray) -> tuple[np.ndarray, float]:
+        """For a part of variance ``1 / D_p`` with the sampler's precision ``A_p`` of (C.1a) in ``D_p``:
+        ``q_p A_p' / D_p^2`` per pixel (``dA_p / dn_p``) and ``sum_p q_p (dA_p / dn_mean) / D_p^2``.
+
+        ``dA_p / dn_mean = A_p^2 g_p / n_mean^2`` is shared by every count through ``n_mean = sum n / P``.
+        With no sample anywhere, one more at ``p`` is the mean count's only sample (``n_mean = n_p / P``).
+        """
+        squared = self.q * variance * variance
+        if mean_count <= 0:
+            return squared * c / (1.0 + c * g * self.pixel_count), 0.0
+        k = _global_part(g, mean_count)
+        own = _counts_precision(n, c, k)
+        return squared * c / (1.0 + k * c * n) ** 2, float(np.sum(squared * own * own * g)) / mean_count**2
+
+
+def _global_part(g: np.ndarray, mean_count: float) -> np.ndarray:
+    """``k_p = g_p / n_mean``: the sampler's variance that no own sample removes, at this mean count."""
+    return g / mean_count if mean_count > 0 else np.zeros_like(g)
+
+
+def _counts_precision(n: np.ndarray, c: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """``n c_p / (1 + k_p c_p n)``, 0 where the pixel has no sample or the sampler no precision."""
+    return n * c / (1.0 + k * c * n)
+
+
+def _inverse(precision: np.ndarray, present: np.ndarray) -> np.ndarray:
+    """A part's variance ``1 / precision`` where the part is ``present`` (inf at no precision), else 0."""
+    inverse = np.where(precision > 0, 1.0 / np.where(precision > 0, precision, 1.0), np.inf)
+    return np.where(present, inverse, 0.0)
 
 
 @dataclass(frozen=True)
@@ -266,9 +266,9 @@ def _water_fill(model: PixelVarianceModel, iterations: float, sampler_budget: fl
         return n, 0.0
     m_all = model.iteration_precision(iterations)
     mean_count = total / model.pixel_count
-    steep_all = model.c * (1.0 + model._global_part(mean_count) * m_all)  # c_p'
+    steep_all = model.c * (1.0 + _global_part(model.g, mean_count) * m_all)  # c_p'
     if np.any(model.d[useful] > 0) or np.any(model.a2[useful] > 0):
-        steep2_all = model.c2 * (1.0 + model.g2 / mean_count * model.e)  # the set-up part's c2_p'
+        steep2_all = model.c2 * (1.0 + _global_part(model.g2, mean_count) * model.e)  # the set-up part's c2_p'
         c, steep, m, q, d, c2, steep2, e = (np.ascontiguousarray(x[useful]) for x in (
             model.c, steep_all, m_all, model.q, model.d, model.c2, steep2_all, model.e))
         n[useful], multiplier = _kkt_counts(c, steep, m, q, d, c2, steep2, e, total, guess)

@@ -20,8 +20,8 @@ from scipy import stats
 
 from renderer.bdpt import BDPT, HEURISTICS
 from renderer.combined import (BDPTImages, CombinedRenderer, bdpt_precision, box_filter, expected_variance_factor,
-                               leave_one_out_pool, one_sample_variance, precisions, prefix_weight, render_combined,
-                               sample_blocks)
+                               first_shot_precision, leave_one_out_pool, one_sample_variance, precisions, prefix_weight,
+                               render_combined, sample_blocks)
 from renderer.compare import RELMSE_EPSILON
 from renderer.film import Film
 from renderer.kernels.bdpt import LIGHT_STREAM, connect, new_workspace, next_event
@@ -475,7 +475,7 @@ def count_aware_objective(pilot, plan):
     total = own + iterations * b / (1.0 + f * b * iterations)
     shared = np.where((plan.precision_bdpt > 0) | (b > 0), 1.0 / total, 0.0)
     direct = bdpt_precision(rate, precisions(pilot.var_direct), pilot.var_direct_splats, mean_count)
-    first_shot = precisions(pilot.var_first_shot, pilot.var_direct)
+    first_shot = first_shot_precision(pilot)
     setup = np.where((direct > 0) | (first_shot > 0), 1.0 / (direct + first_shot), 0.0)
     exclusive = np.where(pilot.var_specular > 0, pilot.var_specular / np.where(rate > 0, rate, 1.0), 0.0)
     return float(np.sum((shared + setup + exclusive) / (pilot.mean.mean(axis=2) ** 2 + RELMSE_EPSILON)))
@@ -488,18 +488,18 @@ def test_the_plan_minimises_the_count_aware_objective(mixed):
     # splats: most of the variance of either class
     pilot.var_smooth_splats = 0.9 * np.where(np.isfinite(pilot.var_smooth), pilot.var_smooth, 0.0)
     pilot.var_direct_splats = 0.9 * np.where(np.isfinite(pilot.var_direct), pilot.var_direct, 0.0)
-    # a ray-bundle floor, so that BDPT shares the smooth class (this furnace's chain has almost no error)
+    # a ray-bundle floor, so that BDPT shares the smooth class (this furnace's chain has almost no error),
+    # and a first shot as noisy as one BDPT sample, so that BDPT shares the direct class too (this
+    # furnace's first shot is exact, and its weight would leave BDPT's direct class, splats and all, nothing)
     pilot.var_bias = np.full_like(pilot.var_bias, 0.02)
+    pilot.var_first_shot = pilot.var_direct.copy()
     aware = engine.plan()
     assert aware.predicted_variance == pytest.approx(count_aware_objective(pilot, aware), rel=1e-9)
     splats = pilot.var_smooth_splats, pilot.var_direct_splats
     pilot.var_smooth_splats, pilot.var_direct_splats = (np.zeros_like(part) for part in splats)
     blind = engine.plan()
     pilot.var_smooth_splats, pilot.var_direct_splats = splats
-    # deterministic (given costs). The gap is small here (4e-6 of the objective): this furnace's first
-    # shot is exact, so BDPT's direct class weighs nothing and the splats only move its smooth class;
-    # the counts are solved to about 1e-12 of the budget, far below it
-    assert count_aware_objective(pilot, blind) > aware.predicted_variance * (1 + 1e-6)
+    assert count_aware_objective(pilot, blind) > aware.predicted_variance * (1 + 1e-5)  # deterministic: given costs
 
 
 def test_the_pilot_caps_grow_with_a_budget_beyond_thirty_seconds(mixed):
