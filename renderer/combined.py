@@ -55,7 +55,8 @@ from misseries.allocation.pixels import PixelVarianceModel, solve_pixels
 from renderer.adapters.raybundle import seed_weights
 from renderer.bdpt import HEURISTICS
 from renderer.compare import RELMSE_EPSILON
-from renderer.kernels.combined import DIRECT, EMISSION, KINDS, SEED, SMOOTH, SPECULAR, combined_pass
+from renderer.kernels.combined import (DIRECT, EMISSION, KINDS, PREFIX_KINDS, SEED, SMOOTH, SPECULAR,
+                                       combined_pass)
 from renderer.kernels.data import KernelScene
 from renderer.kernels.rng import mix64
 from renderer.raybundle import DEFAULT_CHAINS, DEFAULT_EYE_SPP, DEFAULT_FIRST_SHOT_EYE, BatchMeans, RayBundleIteration
@@ -249,10 +250,11 @@ class BDPTImages:
         self.tag, self.param = HEURISTICS[heuristic]
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
-        self.camera = np.zeros((KINDS, self.height, self.width, 3))
+        kinds = KINDS if self.seed_weighted else PREFIX_KINDS  # the seed class, the last, only where kept
+        self.camera = np.zeros((kinds, self.height, self.width, 3))
         # each block's splats, summed over the passes; zeroing and adding up 8 images of every
         # class after each pass cost 50 ms a pass at 256 x 256 (a third of a pilot batch's time)
-        self._block_splats = np.zeros((SPLAT_BLOCKS, KINDS, self.height, self.width, 3))
+        self._block_splats = np.zeros((SPLAT_BLOCKS, kinds, self.height, self.width, 3))
         self._splats = None  # their sum, kept until the next pass
         self.seed_weight = np.zeros((self.height, self.width, 2))
         self.counts = np.zeros(self.height * self.width, dtype=np.int64)
@@ -285,7 +287,7 @@ class BDPTImages:
 
     @property
     def splats(self) -> np.ndarray:
-        """Splat sums per class [KINDS, H, W, 3]: the blocks' added in a fixed order (thread-count independent)."""
+        """Splat sums per class [kinds, H, W, 3]: the blocks' added in a fixed order (thread-count independent)."""
         if self._splats is None:
             self._splats = self._block_splats.sum(axis=0)
         return self._splats

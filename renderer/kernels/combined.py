@@ -63,9 +63,10 @@ from .jit import jit, jit_noalloc, parallel_jit
 from .mirror import leading_mirrors
 from .rng import mix64, sample_key
 
-SMOOTH, SPECULAR, SEED, EMISSION, DIRECT = 0, 1, 2, 3, 4
+SMOOTH, SPECULAR, EMISSION, DIRECT, SEED = 0, 1, 2, 3, 4
 _BLACK = (0.0, 0.0, 0.0)
 KINDS = 5
+PREFIX_KINDS = 4  # the classes the prefix weights keep: every kind but SEED, the last (arrays of 4 suffice)
 _TWO_PI = 2.0 * math.pi
 
 
@@ -280,7 +281,8 @@ def combined_pass(scene, seed, start, count, bounds, tag, param, n_bdpt_image, n
     """Add samples ``start[p] .. start[p] + count[p] - 1`` of every pixel ``p`` (flat row-major index).
 
     Block ``b`` holds the pixels ``bounds[b] .. bounds[b + 1] - 1``. ``camera`` is [KINDS, H,
-    W, 3], ``block_splats`` [B, KINDS, H, W, 3], ``seed_weight`` [H, W, 2]; ``n_bdpt_image``
+    W, 3] (or [PREFIX_KINDS, H, W, 3] without ``seed_weighted``), ``block_splats`` [B, KINDS, H,
+    W, 3] alike, ``seed_weight`` [H, W, 2]; ``n_bdpt_image``
     [H, W] and ``n_bundles`` are the seed weights' ``N_1`` per pixel and ``N_2``;
     ``glossy_first_specular`` puts the paths first reflected by a non-Lambertian surface in the
     specular class and ``mirror_prefix`` sees through the mirrors that lead the camera walk

@@ -26,7 +26,7 @@ from renderer.compare import RELMSE_EPSILON
 from renderer.film import Film
 from renderer.kernels.bdpt import LIGHT_STREAM, connect, new_workspace, next_event
 from renderer.kernels.bdpt_walk import MAX_VERTICES, camera_subpath, light_subpath, position
-from renderer.kernels.combined import (DIRECT, EMISSION, SEED, SMOOTH, SPECULAR, _lambertian_share,
+from renderer.kernels.combined import (DIRECT, EMISSION, PREFIX_KINDS, SEED, SMOOTH, SPECULAR, _lambertian_share,
                                        _lambertian_share_of)
 from renderer.kernels.data import prepare_scene
 from renderer.kernels.jit import jit
@@ -320,12 +320,12 @@ def test_seed_weights_with_no_ray_bundles_give_bdpt_everything(mixed):
     np.testing.assert_allclose(images.image(SEED),
                                sum(images.image(kind) for kind in (SMOOTH, DIRECT, SPECULAR, EMISSION)), rtol=1e-12)
     np.testing.assert_allclose(images.seed_weight_image(), 1.0)
-    # without the seed weights the classes are the same, sample for sample, and the seed class stays empty
+    # without the seed weights the classes are the same, sample for sample, and the seed class is not kept
     plain = BDPTImages(mixed)
     plain.add(1, np.full(36, 2, dtype=np.int64))
     for kind in (SMOOTH, DIRECT, SPECULAR, EMISSION):
         np.testing.assert_array_equal(plain.image(kind), images.image(kind))
-    assert np.all(plain.image(SEED) == 0.0) and np.all(plain.seed_weight == 0.0)
+    assert plain.camera.shape[0] == PREFIX_KINDS == SEED and np.all(plain.seed_weight == 0.0)
 
 
 def test_guards_of_the_weights():
