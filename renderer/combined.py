@@ -240,13 +240,14 @@ class BDPTImages:
     """BDPT samples with per-pixel counts, kept by class (smooth, specular, emission, direct, seed-weighted)."""
 
     def __init__(self, kernel_scene: KernelScene, heuristic: str = "power", glossy_first_specular: bool = False,
-                 mirror_prefix: bool = False, seed_weighted: bool = False):
+                 mirror_prefix: bool = False, seed_weighted: bool = False, keep_emission: bool = True):
         if heuristic not in HEURISTICS:
             raise ValueError(f"combined: bdpt_heuristic must be one of {', '.join(HEURISTICS)}, got {heuristic!r}")
         self.kernel_scene = kernel_scene
         self.glossy_first_specular = bool(glossy_first_specular)  # light first reflected by a glossy lobe: specular
         self.mirror_prefix = bool(mirror_prefix)  # the mirrors leading a camera walk are seen through
         self.seed_weighted = bool(seed_weighted)  # the seed class and weights (:data:`SEED`) are kept
+        self.keep_emission = bool(keep_emission)  # the emission seen directly is rendered (else its class stays 0)
         self.tag, self.param = HEURISTICS[heuristic]
         cam = kernel_scene.camera
         self.height, self.width = cam.height, cam.width
@@ -271,8 +272,8 @@ class BDPTImages:
         rays = np.zeros(counts.shape[0], dtype=np.int64)
         combined_pass(self.kernel_scene, np.uint64(seed), self.counts.copy(), counts,
                       sample_blocks(counts, SPLAT_BLOCKS), self.tag, self.param, n_bdpt, float(bundle_count),
-                      self.glossy_first_specular, self.mirror_prefix, self.seed_weighted, self.camera,
-                      self._block_splats, self.seed_weight, bad, rays)
+                      self.glossy_first_specular, self.mirror_prefix, self.seed_weighted, self.keep_emission,
+                      self.camera, self._block_splats, self.seed_weight, bad, rays)
         self._splats = None
         self.counts += counts
         self.bad_samples += int(bad.sum())
@@ -527,8 +528,9 @@ class CombinedRenderer:
         self.pilot: Pilot | None = None
         self.planned: Plan | None = None
         self._plan_model: PixelVarianceModel | None = None  # the allocation's model of the plan (:meth:`_objective`)
+        # the prefix weights take the emission seen directly from the ray bundles alone (_bundle_emission)
         self.bdpt = BDPTImages(kernel_scene, bdpt_heuristic, glossy_to_bdpt, bool(through_mirrors),
-                               seed_weighted=weights == "seed")
+                               seed_weighted=weights == "seed", keep_emission=weights == "seed")
         self.bundles: RayBundleIteration | None = None
         # the main run's ray-bundle image: with the prefix weights the chain's own running
         # average (restarted after the pilot); the seed weights weigh each eye sample, so they
@@ -549,7 +551,7 @@ class CombinedRenderer:
         start = time.perf_counter()
         empty = np.zeros(self.height * self.width, dtype=np.int64)
         BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular,
-                   self.bdpt.mirror_prefix).add(0, empty)
+                   self.bdpt.mirror_prefix, keep_emission=self.bdpt.keep_emission).add(0, empty)
         # one first-shot pair and one emission sample per pixel: the kernels are those of the
         # real chain, but the default 128 pairs and 64 samples made this probe cost 3-4 s a render
         probe = RayBundleIteration(self.kernel_scene, patches=len(self.kernel_scene.mesh.triangles), lines=2,
@@ -656,7 +658,7 @@ class CombinedRenderer:
         # the first is BDPT's cost per sample as the main run pays it (a fresh set's first pass
         # also pays for touching its memory, and a pilot batch's pass is small)
         images = BDPTImages(self.kernel_scene, self.bdpt_heuristic, self.bdpt.glossy_first_specular,
-                            self.bdpt.mirror_prefix)
+                            self.bdpt.mirror_prefix, keep_emission=self.bdpt.keep_emission)
         found, pass_seconds = [], []
         start = time.perf_counter()
         for batch in range(spp_cap):
@@ -694,7 +696,9 @@ class CombinedRenderer:
         measured, reused = slice(0, measuring), slice(measuring, None)
         smooth, direct, specular = (stacked(kind, 0, measured) for kind in (SMOOTH, DIRECT, SPECULAR))
         smooth_splats, direct_splats, specular_splats = (stacked(kind, 1, measured) for kind in (SMOOTH, DIRECT, SPECULAR))
-        emission = stacked(EMISSION, 0, measured)
+        # the emission seen directly: BDPT's where it renders it (the seed weights), else the ray bundles' alone
+        emission = (stacked(EMISSION, 0, measured).mean(axis=0) if self.bdpt.keep_emission
+                    else self._bundle_emission())
         # what the main run's BDPT part holds: the emission seen directly only for the seed weights
         reused_batches = [batch[SMOOTH][0] + batch[DIRECT][0] + batch[SPECULAR][0]
                           + (batch[EMISSION][0] if self.weights == "seed" else 0.0) for batch in batches[reused]]
@@ -712,7 +716,7 @@ class CombinedRenderer:
                                   - masked_pool(per_sample_smooth, mask, self.pool_specular), 0.0)
         every_class = (smooth + direct + specular).mean(axis=0)
         mean = np.stack([masked_pool(c, mask, self.pool_bdpt) for c in every_class.transpose(2, 0, 1)],
-                        axis=2) + emission.mean(axis=0)
+                        axis=2) + emission
         var_bundles = np.maximum(chain.var_bundles, self.bundle_floor * mean.mean(axis=2) ** 2)
         # the ray bundles' longer paths (their image less its emission and first shot) against BDPT's smooth class
         var_bias = self._bundle_bias_squared(chain.paths, smooth, mask, var_bundles / chain.iterations, chain.batches)
@@ -1000,10 +1004,13 @@ class CombinedRenderer:
         """``bdpt``, ``bdpt_weighted``, ``raybundle``, ``raybundle_weighted``, ``combined``,
         ``weight_bdpt`` and ``weight_raybundle`` ([H, W] shares of each technique in ``combined``).
 
-        ``bdpt`` and ``raybundle`` are the main run's own images; the weighted ones and
-        ``combined`` hold the pilot's BDPT image too, at the share :meth:`pilot_share_of` gives.
+        ``bdpt`` and ``raybundle`` are the main run's own images (with the prefix weights BDPT
+        does not render the emission seen directly, which they take from the ray bundles alone:
+        ``bdpt`` shows the ray bundles' there); the weighted ones and ``combined`` hold the
+        pilot's BDPT image too, at the share :meth:`pilot_share_of` gives.
         """
-        bdpt = sum(self.bdpt.image(kind) for kind in (SMOOTH, DIRECT, SPECULAR, EMISSION))
+        bdpt = sum(self.bdpt.image(kind) for kind in (SMOOTH, DIRECT, SPECULAR))
+        bdpt = bdpt + (self.bdpt.image(EMISSION) if self.bdpt.keep_emission else self._bundle_emission())
         iterations = max(self.bundle_iterations, 1)
         bundles = self.seed_total / iterations if self.weights == "seed" else self.bundles.image
         emission = np.zeros_like(bundles)

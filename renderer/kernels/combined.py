@@ -175,11 +175,12 @@ def _add(images, kind, row, col, value, scale):
 
 @jit_noalloc
 def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag, param, n_bdpt_image, n_bundles,
-                    glossy_first_specular, mirror_prefix, seed_weighted, mirror_cam, mirror_light, scratch, camera,
-                    splat, seed_weight):
+                    glossy_first_specular, mirror_prefix, seed_weighted, keep_emission, mirror_cam, mirror_light,
+                    scratch, camera, splat, seed_weight):
     """One pixel sample into ``camera[kind]`` and ``splat[kind]``; returns ``(rays, dropped)``.
 
-    The seed weight (its sums, densities and class) is computed only when ``seed_weighted``.
+    The seed weight (its sums, densities and class) is computed only when ``seed_weighted``, and
+    the class *emission* only when ``keep_emission``.
     """
     mats, max_depth = scene.materials, scene.max_depth
     cap_cam = MAX_VERTICES if max_depth < 0 else min(MAX_VERTICES, max_depth + 1)
@@ -202,6 +203,9 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
         for s in range(0, n_light + 1):
             depth = s + t - 1
             if depth < 1 or (max_depth >= 0 and depth > max_depth):
+                continue
+            seen = depth - (lead if t >= 2 else 0)  # segments after the leading mirrors (t = 1 sees none)
+            if seen == 1 and not keep_emission:
                 continue
             r, c = row, col
             end_density = 1.0
@@ -228,7 +232,6 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
                 dropped += 1
                 continue
             specular = (t >= 3 and mirror_cam[t - 2]) or (s >= 3 and mirror_light[s - 2])
-            seen = depth - (lead if t >= 2 else 0)  # segments after the leading mirrors (t = 1 sees none)
             kind = EMISSION if seen == 1 else (SPECULAR if specular else (DIRECT if seen == 2 else SMOOTH))
             glossy = (0.0, 0.0, 0.0)  # the part first reflected by a glossy lobe, specular with the split
             if glossy_first_specular and kind == SMOOTH:
@@ -277,7 +280,7 @@ def combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, 
 
 @jit
 def combined_pass(scene, seed, start, count, bounds, tag, param, n_bdpt_image, n_bundles, glossy_first_specular,
-                  mirror_prefix, seed_weighted, camera, block_splats, seed_weight, bad, rays):
+                  mirror_prefix, seed_weighted, keep_emission, camera, block_splats, seed_weight, bad, rays):
     """Add samples ``start[p] .. start[p] + count[p] - 1`` of every pixel ``p`` (flat row-major index).
 
     Block ``b`` holds the pixels ``bounds[b] .. bounds[b + 1] - 1``. ``camera`` is [KINDS, H,
@@ -286,20 +289,22 @@ def combined_pass(scene, seed, start, count, bounds, tag, param, n_bdpt_image, n
     [H, W] and ``n_bundles`` are the seed weights' ``N_1`` per pixel and ``N_2``;
     ``glossy_first_specular`` puts the paths first reflected by a non-Lambertian surface in the
     specular class and ``mirror_prefix`` sees through the mirrors that lead the camera walk
-    (the module's docstring); ``seed_weighted`` computes the seed class and
+    (the module's docstring); ``keep_emission`` renders the class *emission* (the prefix
+    weights take it from the ray bundles alone: its strategies cost a shadow ray a sample, t = 1,
+    for nothing); ``seed_weighted`` computes the seed class and
     weights (the prefix weights need neither: their cost was a fifth of a sample). ``bad`` /
     ``rays`` count per pixel.
     """
     _combined_pass_parallel(scene.mesh, scene.materials, scene.emitters, scene.bvh, scene.lights, scene.camera,
                             scene.max_depth, scene.rr_depth, seed, start, count, bounds, tag, param, n_bdpt_image,
-                            n_bundles, glossy_first_specular, mirror_prefix, seed_weighted, camera, block_splats,
-                            seed_weight, bad, rays)
+                            n_bundles, glossy_first_specular, mirror_prefix, seed_weighted, keep_emission, camera,
+                            block_splats, seed_weight, bad, rays)
 
 
 @parallel_jit
 def _combined_pass_parallel(mesh, materials, emitters, bvh, lights, camera_data, max_depth, rr_depth, seed, start,
                             count, bounds, tag, param, n_bdpt_image, n_bundles, glossy_first_specular, mirror_prefix,
-                            seed_weighted, camera, block_splats, seed_weight, bad, rays):
+                            seed_weighted, keep_emission, camera, block_splats, seed_weight, bad, rays):
     width = camera_data.width
     n_blocks = block_splats.shape[0]
     for b in prange(n_blocks):
@@ -316,7 +321,7 @@ def _combined_pass_parallel(mesh, materials, emitters, bvh, lights, camera_data,
                 key = sample_key(seed, pixel, s)
                 traced, dropped = combined_sample(scene, key, row, col, cam, light, nee, ratios, ones, stack, tag,
                                                   param, n_bdpt_image, n_bundles, glossy_first_specular,
-                                                  mirror_prefix, seed_weighted, mirror_cam, mirror_light, scratch,
-                                                  camera, splat, seed_weight)
+                                                  mirror_prefix, seed_weighted, keep_emission, mirror_cam,
+                                                  mirror_light, scratch, camera, splat, seed_weight)
                 rays[pixel] += traced
                 bad[pixel] += dropped

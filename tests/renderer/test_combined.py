@@ -328,6 +328,18 @@ def test_seed_weights_with_no_ray_bundles_give_bdpt_everything(mixed):
     assert plain.camera.shape[0] == PREFIX_KINDS == SEED and np.all(plain.seed_weight == 0.0)
 
 
+def test_without_the_emission_class_the_others_are_the_same_sample_for_sample(mixed):
+    # the prefix weights take the emission seen directly from the ray bundles, so their BDPT
+    # skips its strategies (and their shadow rays); what it renders must not change
+    kept, skipped = BDPTImages(mixed), BDPTImages(mixed, keep_emission=False)
+    for images in (kept, skipped):
+        images.add(3, np.full(36, 2, dtype=np.int64))
+    for kind in (SMOOTH, DIRECT, SPECULAR):
+        np.testing.assert_array_equal(skipped.image(kind), kept.image(kind))
+    assert np.all(skipped.image(EMISSION) == 0.0) and np.all(kept.image(EMISSION) > 0.0)
+    assert skipped.rays < kept.rays
+
+
 def test_guards_of_the_weights():
     variance = np.array([[np.nan, 0.0, 4.0, np.inf]])
     p = precisions(variance)
