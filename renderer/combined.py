@@ -637,8 +637,7 @@ class CombinedRenderer:
                             iteration_seconds)
         # every chain burnt in, and BUNDLE_GAP more iterations of each between pilot and main run
         gap = max(BUNDLE_GAP * chain.chains, self.bundle_options["burn_in"] * chain.chains - chain.steps)
-        for _ in range(gap):
-            chain.step()
+        chain.advance(gap)  # no image of these is kept, so none is gathered
         chain.restart_average()  # the main run's image starts here
         return found
 

@@ -647,7 +647,14 @@ class RayBundleIteration:
 
     def run_burn_in(self) -> None:
         """Run the burn-in iterations (``burn_in`` per chain) if they have not run yet."""
-        while self.steps < self._burn_in_steps:
+        self.advance(max(0, self._burn_in_steps - self.steps))
+
+    def advance(self, n: int) -> None:
+        """Run ``n`` iterations whose images nobody keeps: the chain goes on as :meth:`step` takes
+        it, without the eye gather (the gather reads the state and changes nothing of it)."""
+        if isinstance(n, bool) or int(n) != n or n < 0:
+            raise ValueError(f"advance: expected a non-negative number of iterations, got {n!r}")
+        for _ in range(int(n)):
             self._transfer()
             self._advance()
 

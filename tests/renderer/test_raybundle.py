@@ -346,6 +346,19 @@ def test_a_branched_chain_goes_on_from_the_single_chain(one_thread):
         RayBundleIteration(kernel_scene, patches=300, lines=4, eye_spp=1, chains=1, burn_in=0).branch(4)
 
 
+def test_iterations_advanced_without_an_image_leave_the_chain_where_steps_leave_it(one_thread):
+    kernel_scene = _glossy_room()
+    stepped, advanced = _branched_pair(kernel_scene, 5, 3)[1], _branched_pair(kernel_scene, 5, 3)[1]
+    for _ in range(4):
+        stepped.step()
+    advanced.advance(4)
+    assert advanced.steps == stepped.steps
+    for _ in range(3):
+        assert np.array_equal(stepped.step(), advanced.step())
+    with pytest.raises(ValueError, match="advance"):
+        advanced.advance(-1)
+
+
 def test_the_new_chains_first_steps_have_the_single_chains_expectation(one_thread):
     # The new chains start from the single chain's state, reflected towards their own
     # directions (GGX walls, alpha 0.3: the reflected radiance depends on the direction). Paired
