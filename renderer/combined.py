@@ -673,7 +673,7 @@ class CombinedRenderer:
             pass_seconds.append(time.perf_counter() - started)
             images.counts[:] = mask.ravel()
             found.append({kind: (images.image(kind), images.splat_image(kind)) for kind in (SMOOTH, DIRECT, SPECULAR)}
-                         | {EMISSION: (images.image(EMISSION), None)})
+                         | ({EMISSION: (images.image(EMISSION), None)} if images.keep_emission else {}))
             if batch == 0 and share is not None:
                 batches = min(spp_cap, max(2, int(share / (time.perf_counter() - start))))
         return found, float(np.mean(pass_seconds[1:])) / int(mask.sum())  # seconds per sample; 2 batches or more
@@ -700,7 +700,7 @@ class CombinedRenderer:
                     else self._bundle_emission())
         # what the main run's BDPT part holds: the emission seen directly only for the seed weights
         reused_batches = [batch[SMOOTH][0] + batch[DIRECT][0] + batch[SPECULAR][0]
-                          + (batch[EMISSION][0] if self.weights == "seed" else 0.0) for batch in batches[reused]]
+                          + (batch[EMISSION][0] if self.bdpt.keep_emission else 0.0) for batch in batches[reused]]
         reused_image = (np.mean(reused_batches, axis=0) if reused_batches
                         else np.zeros((self.height, self.width, 3)))
         light_paths = float(mask.mean())

@@ -283,15 +283,15 @@ def combined_pass(scene, seed, start, count, bounds, tag, param, n_bdpt_image, n
                   mirror_prefix, seed_weighted, keep_emission, camera, block_splats, seed_weight, bad, rays):
     """Add samples ``start[p] .. start[p] + count[p] - 1`` of every pixel ``p`` (flat row-major index).
 
-    Block ``b`` holds the pixels ``bounds[b] .. bounds[b + 1] - 1``. ``camera`` is [KINDS, H,
-    W, 3] (or [PREFIX_KINDS, H, W, 3] without ``seed_weighted``), ``block_splats`` [B, KINDS, H,
-    W, 3] alike, ``seed_weight`` [H, W, 2]; ``n_bdpt_image``
+    Block ``b`` holds the pixels ``bounds[b] .. bounds[b + 1] - 1``. ``camera`` is [K, H, W, 3]
+    and ``block_splats`` [B, K, H, W, 3], with K = KINDS, or PREFIX_KINDS without
+    ``seed_weighted``; ``seed_weight`` is [H, W, 2]; ``n_bdpt_image``
     [H, W] and ``n_bundles`` are the seed weights' ``N_1`` per pixel and ``N_2``;
     ``glossy_first_specular`` puts the paths first reflected by a non-Lambertian surface in the
     specular class and ``mirror_prefix`` sees through the mirrors that lead the camera walk
     (the module's docstring); ``keep_emission`` renders the class *emission* (the prefix
-    weights take it from the ray bundles alone: its strategies cost a shadow ray a sample, t = 1,
-    for nothing); ``seed_weighted`` computes the seed class and
+    weights take it from the ray bundles alone, and its light-tracing strategy costs a shadow
+    ray a sample); ``seed_weighted`` computes the seed class and
     weights (the prefix weights need neither: their cost was a fifth of a sample). ``bad`` /
     ``rays`` count per pixel.
     """
