@@ -341,7 +341,7 @@ class Pilot:
     var_bias: np.ndarray  # squared bias of the rest of the ray-bundle image (their patch limit), [H, W]
     var_smooth: np.ndarray  # per-sample variance of BDPT's smooth class (three or more segments), [H, W]
     var_direct: np.ndarray  # per-sample variance of BDPT's direct class (two segments), [H, W]
-    mean: np.ndarray  # BDPT pilot mean (every class), [H, W, 3]
+    mean: np.ndarray  # pilot mean: BDPT's classes, pooled, and the emission seen directly (the ray bundles' under the prefix weights), [H, W, 3]
     smooth_batches: np.ndarray  # [B, H, W, 3] one-sample images of the smooth class (the measuring batches)
     direct_batches: np.ndarray  # [B, H, W, 3]
     specular_batches: np.ndarray  # [B, H, W, 3]
