@@ -341,7 +341,8 @@ class Pilot:
     var_bias: np.ndarray  # squared bias of the rest of the ray-bundle image (their patch limit), [H, W]
     var_smooth: np.ndarray  # per-sample variance of BDPT's smooth class (three or more segments), [H, W]
     var_direct: np.ndarray  # per-sample variance of BDPT's direct class (two segments), [H, W]
-    mean: np.ndarray  # pilot mean: BDPT's classes, pooled, and the emission seen directly (the ray bundles' under the prefix weights), [H, W, 3]
+    # pilot mean, [H, W, 3]: BDPT's classes, pooled, and the emission seen directly (the ray bundles' under the prefix weights)
+    mean: np.ndarray
     smooth_batches: np.ndarray  # [B, H, W, 3] one-sample images of the smooth class (the measuring batches)
     direct_batches: np.ndarray  # [B, H, W, 3]
     specular_batches: np.ndarray  # [B, H, W, 3]
