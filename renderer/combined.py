@@ -57,6 +57,7 @@ from renderer.bdpt import HEURISTICS
 from renderer.compare import RELMSE_EPSILON
 from renderer.kernels.combined import (DIRECT, EMISSION, KINDS, PREFIX_KINDS, SEED, SMOOTH, SPECULAR,
                                        combined_pass)
+from renderer.kernels import materials
 from renderer.kernels.data import KernelScene
 from renderer.kernels.rng import mix64
 from renderer.raybundle import DEFAULT_CHAINS, DEFAULT_EYE_SPP, DEFAULT_FIRST_SHOT_EYE, BatchMeans, RayBundleIteration
@@ -115,8 +116,8 @@ def masked_pool(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
 
 def has_glossy(kernel_scene: KernelScene) -> bool:
     """Whether some triangle's material is not Lambertian (its paths may start with a glossy reflection)."""
-    mats = kernel_scene.materials
-    return bool(np.any(mats.kind[np.unique(kernel_scene.mesh.material)] != DIFFUSE))
+    kind = kernel_scene.materials[:, materials.KIND]
+    return bool(np.any(kind[np.unique(kernel_scene.mesh.material)] != DIFFUSE))
 
 
 def has_mirror(kernel_scene: KernelScene) -> bool:
@@ -124,10 +125,11 @@ def has_mirror(kernel_scene: KernelScene) -> bool:
 
     Only then can a path have a specular class: without one it is empty by construction.
     """
-    mats = kernel_scene.materials
+    table = kernel_scene.materials
+    kind, children = table[:, materials.KIND], table[:, materials.CHILDREN:materials.CHILDREN + 2].astype(np.int64)
     used = np.unique(kernel_scene.mesh.material)
-    leaves = np.concatenate([used, mats.children[used][mats.kind[used] == BLEND].ravel()])
-    return bool(np.any(mats.kind[leaves] == CONDUCTOR))
+    leaves = np.concatenate([used, children[used][kind[used] == BLEND].ravel()])
+    return bool(np.any(kind[leaves] == CONDUCTOR))
 
 
 def precisions(variance: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:

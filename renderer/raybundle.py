@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from renderer.kernels import materials
 from renderer.kernels.data import KernelScene
 from renderer.kernels.firstshot import (
     PatchLightSamples,
@@ -409,7 +410,7 @@ class RayBundleIteration:
         elif self.emission_spp > 0:
             seen = kernel_scene.mesh.emitter >= 0  # the triangles through which an emitter may be seen
             if self.through_mirrors:
-                seen |= kernel_scene.materials.kind[kernel_scene.mesh.material] == CONDUCTOR
+                seen |= kernel_scene.materials[kernel_scene.mesh.material, materials.KIND] == CONDUCTOR
             corners = kernel_scene.mesh.positions[kernel_scene.mesh.triangles[seen]]
             emission_image(kernel_scene, self.emission_spp, np.uint64(self.seed), pixels_seeing(cam, corners),
                            self.emission, self.emission_variance, self.through_mirrors)

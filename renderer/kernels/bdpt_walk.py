@@ -54,6 +54,7 @@ from .frame import frame_from_normal, to_local, to_world
 from .geometry import offset_origin, surface_point
 from .jit import jit, jit_inline, jit_noalloc
 from .lights import sample_emission
+from .materials import child_of, kind_of, reflectance_of, weight_of
 from .rng import uniform
 
 # fields of a vertex row
@@ -147,12 +148,12 @@ def rr_survival(mats, m, k, rr_depth):
     """Probability that vertex ``k`` of a walk (material ``m``) continues; 1 at an end point."""
     if k < 1 or k < rr_depth or m < 0:
         return 1.0
-    if mats.kind[m] == BLEND:
-        w = mats.weight[m]
-        a = (1.0 - w) * vec.max_component(vec.row(mats.reflectance, mats.children[m, 0])) + w * vec.max_component(
-            vec.row(mats.reflectance, mats.children[m, 1]))
+    if kind_of(mats, m) == BLEND:
+        w = weight_of(mats, m)
+        a = (1.0 - w) * vec.max_component(reflectance_of(mats, child_of(mats, m, 0))) + w * vec.max_component(
+            reflectance_of(mats, child_of(mats, m, 1)))
     else:
-        a = vec.max_component(vec.row(mats.reflectance, m))
+        a = vec.max_component(reflectance_of(mats, m))
     return min(max(a, 0.0), MAX_SURVIVAL)
 
 

@@ -1,5 +1,8 @@
 """BSDFs of the scene subset: evaluate, sample and pdf, dispatched on the material tag.
 
+``mats`` is the scene's material table (:mod:`renderer.kernels.materials`: one row of
+floats per material, so that a BSDF call passes one array and LLVM inlines it), ``m`` a row.
+
 Vocabulary. Directions are in the local shading frame (normal = +z) and both point away
 from the surface: ``wi`` is the fixed direction (towards the previous vertex: the camera
 side for a path tracer, the light side for a light path), ``wo`` the generated one. The
@@ -32,6 +35,7 @@ from renderer.scene.model import BLEND, CONDUCTOR, DIFFUSE, ROUGH_CONDUCTOR
 
 from . import vec
 from .jit import jit_noalloc
+from .materials import alpha_of, child_of, kind_of, reflectance_of, twosided_of, weight_of
 
 _BLACK = (0.0, 0.0, 0.0)
 _INV_PI = 1.0 / math.pi
@@ -40,7 +44,7 @@ _INV_PI = 1.0 / math.pi
 @jit_noalloc
 def _front(mats, m, wi, wo):
     """Mirror (wi, wo) to the front side for a two-sided material seen from behind."""
-    if mats.twosided[m] == 1 and wi[2] < 0.0:
+    if twosided_of(mats, m) and wi[2] < 0.0:
         return (wi[0], wi[1], -wi[2]), (wo[0], wo[1], -wo[2])
     return wi, wo
 
@@ -104,14 +108,14 @@ def _leaf_eval(mats, m, wi, wo):
     wi, wo = _front(mats, m, wi, wo)
     if wi[2] <= 0.0 or wo[2] <= 0.0:
         return _BLACK
-    kind = mats.kind[m]
+    kind = kind_of(mats, m)
     if kind == DIFFUSE:
-        return vec.scale(vec.row(mats.reflectance, m), _INV_PI)
+        return vec.scale(reflectance_of(mats, m), _INV_PI)
     if kind == ROUGH_CONDUCTOR:
-        alpha = mats.alpha[m]
+        alpha = alpha_of(mats, m)
         h = vec.normalize(vec.add(wi, wo))
         value = ggx_d(alpha, h) * ggx_g1(alpha, wi, h) * ggx_g1(alpha, wo, h) / (4.0 * wi[2] * wo[2])
-        return vec.scale(vec.row(mats.reflectance, m), value)
+        return vec.scale(reflectance_of(mats, m), value)
     return _BLACK  # CONDUCTOR: delta lobe only
 
 
@@ -120,11 +124,11 @@ def _leaf_pdf(mats, m, wi, wo):
     wi, wo = _front(mats, m, wi, wo)
     if wi[2] <= 0.0 or wo[2] <= 0.0:
         return 0.0
-    kind = mats.kind[m]
+    kind = kind_of(mats, m)
     if kind == DIFFUSE:
         return wo[2] * _INV_PI
     if kind == ROUGH_CONDUCTOR:
-        alpha = mats.alpha[m]
+        alpha = alpha_of(mats, m)
         h = vec.normalize(vec.add(wi, wo))
         # D_wi(h) / (4 wi.h) with D_wi(h) = G1(wi) (wi.h) D(h) / cos(theta_i)
         return ggx_d(alpha, h) * ggx_g1(alpha, wi, h) / (4.0 * wi[2])
@@ -137,15 +141,15 @@ def _leaf_eval_pdf(mats, m, wi, wo):
     wi, wo = _front(mats, m, wi, wo)
     if wi[2] <= 0.0 or wo[2] <= 0.0:
         return _BLACK, 0.0
-    kind = mats.kind[m]
+    kind = kind_of(mats, m)
     if kind == DIFFUSE:
-        return vec.scale(vec.row(mats.reflectance, m), _INV_PI), wo[2] * _INV_PI
+        return vec.scale(reflectance_of(mats, m), _INV_PI), wo[2] * _INV_PI
     if kind == ROUGH_CONDUCTOR:
-        alpha = mats.alpha[m]
+        alpha = alpha_of(mats, m)
         h = vec.normalize(vec.add(wi, wo))
         d_g1 = ggx_d(alpha, h) * ggx_g1(alpha, wi, h)
         value = d_g1 * ggx_g1(alpha, wo, h) / (4.0 * wi[2] * wo[2])
-        return vec.scale(vec.row(mats.reflectance, m), value), d_g1 / (4.0 * wi[2])
+        return vec.scale(reflectance_of(mats, m), value), d_g1 / (4.0 * wi[2])
     return _BLACK, 0.0
 
 
@@ -159,14 +163,14 @@ def _leaf_sample(mats, m, wi, u1, u2):
     wo, ok = _leaf_sample_direction(mats, m, wi, u1, u2)
     if not ok:
         return _BLACK, _BLACK, 0.0, False
-    kind = mats.kind[m]
-    reflectance = vec.row(mats.reflectance, m)
+    kind = kind_of(mats, m)
+    reflectance = reflectance_of(mats, m)
     if kind == CONDUCTOR:
         return wo, reflectance, 1.0, True
     wi_f, wo_f = _front(mats, m, wi, wo)
     if kind == DIFFUSE:
         return wo, reflectance, wo_f[2] * _INV_PI, False
-    alpha = mats.alpha[m]
+    alpha = alpha_of(mats, m)
     h = vec.normalize(vec.add(wi_f, wo_f))
     pdf_w = ggx_d(alpha, h) * ggx_g1(alpha, wi_f, h) / (4.0 * wi_f[2])
     if not pdf_w > 0.0:
@@ -177,18 +181,18 @@ def _leaf_sample(mats, m, wi, u1, u2):
 @jit_noalloc
 def _leaf_sample_direction(mats, m, wi, u1, u2):
     """A direction from leaf ``m``'s own sampler (front-side frame): ``(wo, ok)``."""
-    flip = mats.twosided[m] == 1 and wi[2] < 0.0
+    flip = twosided_of(mats, m) and wi[2] < 0.0
     if flip:
         wi = (wi[0], wi[1], -wi[2])
     if wi[2] <= 0.0:
         return _BLACK, False
-    kind = mats.kind[m]
+    kind = kind_of(mats, m)
     if kind == DIFFUSE:
         wo = cosine_hemisphere(u1, u2)
     elif kind == CONDUCTOR:
         wo = (-wi[0], -wi[1], wi[2])
     else:
-        h = ggx_sample_visible_normal(mats.alpha[m], wi, u1, u2)
+        h = ggx_sample_visible_normal(alpha_of(mats, m), wi, u1, u2)
         wo = reflect(wi, h)
     if wo[2] <= 0.0:
         return _BLACK, False
@@ -218,12 +222,12 @@ def cosine_hemisphere(u1, u2):
 @jit_noalloc
 def bsdf_eval(mats, m, wi, wo):
     """f(wi, wo) of material ``m`` without the cosine (non-delta lobes only)."""
-    if mats.kind[m] != BLEND:
+    if kind_of(mats, m) != BLEND:
         return _leaf_eval(mats, m, wi, wo)
     wi, wo = _front(mats, m, wi, wo)
-    w = mats.weight[m]
-    f0 = _leaf_eval(mats, mats.children[m, 0], wi, wo)
-    f1 = _leaf_eval(mats, mats.children[m, 1], wi, wo)
+    w = weight_of(mats, m)
+    f0 = _leaf_eval(mats, child_of(mats, m, 0), wi, wo)
+    f1 = _leaf_eval(mats, child_of(mats, m, 1), wi, wo)
     return vec.add(vec.scale(f0, 1.0 - w), vec.scale(f1, w))
 
 
@@ -234,16 +238,16 @@ def lambertian_eval(mats, m, wi, wo):
     ``bsdf_eval - lambertian_eval`` is the glossy lobes' part; the combined renderer splits the
     light first reflected by a surface by these two parts (docs/combined.md).
     """
-    kind = mats.kind[m]
+    kind = kind_of(mats, m)
     if kind == DIFFUSE:
         return _leaf_eval(mats, m, wi, wo)
     if kind != BLEND:
         return _BLACK
     wi, wo = _front(mats, m, wi, wo)
-    w = mats.weight[m]
+    w = weight_of(mats, m)
     f = _BLACK
-    for child, share in ((mats.children[m, 0], 1.0 - w), (mats.children[m, 1], w)):
-        if mats.kind[child] == DIFFUSE:
+    for child, share in ((child_of(mats, m, 0), 1.0 - w), (child_of(mats, m, 1), w)):
+        if kind_of(mats, child) == DIFFUSE:
             f = vec.add(f, vec.scale(_leaf_eval(mats, child, wi, wo), share))
     return f
 
@@ -251,37 +255,37 @@ def lambertian_eval(mats, m, wi, wo):
 @jit_noalloc
 def bsdf_eval_pdf(mats, m, wi, wo):
     """``(bsdf_eval, bsdf_pdf)`` of material ``m`` in one pass (what next-event estimation needs)."""
-    if mats.kind[m] != BLEND:
+    if kind_of(mats, m) != BLEND:
         return _leaf_eval_pdf(mats, m, wi, wo)
     wi, wo = _front(mats, m, wi, wo)
-    w = mats.weight[m]
-    f0, pdf0 = _leaf_eval_pdf(mats, mats.children[m, 0], wi, wo)
-    f1, pdf1 = _leaf_eval_pdf(mats, mats.children[m, 1], wi, wo)
+    w = weight_of(mats, m)
+    f0, pdf0 = _leaf_eval_pdf(mats, child_of(mats, m, 0), wi, wo)
+    f1, pdf1 = _leaf_eval_pdf(mats, child_of(mats, m, 1), wi, wo)
     return vec.add(vec.scale(f0, 1.0 - w), vec.scale(f1, w)), (1.0 - w) * pdf0 + w * pdf1
 
 
 @jit_noalloc
 def bsdf_pdf(mats, m, wi, wo):
     """Solid-angle density of sampling ``wo`` given ``wi`` (non-delta lobes)."""
-    if mats.kind[m] != BLEND:
+    if kind_of(mats, m) != BLEND:
         return _leaf_pdf(mats, m, wi, wo)
     wi, wo = _front(mats, m, wi, wo)
-    w = mats.weight[m]
-    return (1.0 - w) * _leaf_pdf(mats, mats.children[m, 0], wi, wo) + w * _leaf_pdf(
-        mats, mats.children[m, 1], wi, wo
+    w = weight_of(mats, m)
+    return (1.0 - w) * _leaf_pdf(mats, child_of(mats, m, 0), wi, wo) + w * _leaf_pdf(
+        mats, child_of(mats, m, 1), wi, wo
     )
 
 
 @jit_noalloc
 def bsdf_sample(mats, m, wi, u_lobe, u1, u2):
     """Sample ``wo`` given ``wi``: ``(wo, weight = f cos / pdf_w, pdf_w, delta)``."""
-    if mats.kind[m] != BLEND:
+    if kind_of(mats, m) != BLEND:
         return _leaf_sample(mats, m, wi, u1, u2)
-    w = mats.weight[m]
+    w = weight_of(mats, m)
     if u_lobe < w:
-        leaf, lobe_probability = mats.children[m, 1], w
+        leaf, lobe_probability = child_of(mats, m, 1), w
     else:
-        leaf, lobe_probability = mats.children[m, 0], 1.0 - w
+        leaf, lobe_probability = child_of(mats, m, 0), 1.0 - w
     wi_f, _ = _front(mats, m, wi, wi)
     wo_f, ok = _leaf_sample_direction(mats, leaf, wi_f, u1, u2)
     if not ok or lobe_probability <= 0.0:
@@ -289,9 +293,9 @@ def bsdf_sample(mats, m, wi, u_lobe, u1, u2):
     wo = wo_f
     if wi_f[2] != wi[2]:  # undo the two-sided mirror of the blend
         wo = (wo_f[0], wo_f[1], -wo_f[2])
-    if mats.kind[leaf] == CONDUCTOR:
+    if kind_of(mats, leaf) == CONDUCTOR:
         # the blend weight of the mirror equals its selection probability: they cancel
-        reflectance = vec.row(mats.reflectance, leaf)
+        reflectance = reflectance_of(mats, leaf)
         return wo, reflectance, lobe_probability, True
     f, pdf_w = bsdf_eval_pdf(mats, m, wi, wo)
     if pdf_w <= 0.0:
@@ -302,24 +306,24 @@ def bsdf_sample(mats, m, wi, u_lobe, u1, u2):
 @jit_noalloc
 def has_nondelta(mats, m):
     """True unless every lobe of ``m`` is a delta lobe (then NEE cannot connect)."""
-    kind = mats.kind[m]
+    kind = kind_of(mats, m)
     if kind == CONDUCTOR:
         return False
     if kind == BLEND:
-        w = mats.weight[m]
-        c0, c1 = mats.children[m, 0], mats.children[m, 1]
-        return (w < 1.0 and mats.kind[c0] != CONDUCTOR) or (w > 0.0 and mats.kind[c1] != CONDUCTOR)
+        w = weight_of(mats, m)
+        c0, c1 = child_of(mats, m, 0), child_of(mats, m, 1)
+        return (w < 1.0 and kind_of(mats, c0) != CONDUCTOR) or (w > 0.0 and kind_of(mats, c1) != CONDUCTOR)
     return True
 
 
 @jit_noalloc
 def has_delta(mats, m):
     """True when ``m`` has an ideal-mirror lobe that sampling can pick."""
-    kind = mats.kind[m]
+    kind = kind_of(mats, m)
     if kind == CONDUCTOR:
         return True
     if kind == BLEND:
-        w = mats.weight[m]
-        c0, c1 = mats.children[m, 0], mats.children[m, 1]
-        return (w < 1.0 and mats.kind[c0] == CONDUCTOR) or (w > 0.0 and mats.kind[c1] == CONDUCTOR)
+        w = weight_of(mats, m)
+        c0, c1 = child_of(mats, m, 0), child_of(mats, m, 1)
+        return (w < 1.0 and kind_of(mats, c0) == CONDUCTOR) or (w > 0.0 and kind_of(mats, c1) == CONDUCTOR)
     return False

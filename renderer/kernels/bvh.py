@@ -14,7 +14,16 @@ Layout. A wide node is one row of ``nodes`` [N, 24]: the boxes of its four child
 count)`` with ``first`` the first of its ``count`` triangles in BVH order. Unused lanes
 have the box [+inf, +inf], which no ray enters. Triangles are re-stored in BVH order as
 rows ``(v0, e1 = v1 - v0, e2 = v2 - v0)`` of ``tri_vertex`` for the Moller-Trumbore test,
-and ``tri_index`` maps back to the mesh's triangle index.
+and ``tri_index`` maps back to the mesh's triangle index; ``tri_lanes`` holds the same
+numbers transposed (nine rows of one coordinate each, zero-padded by ``MAX_LEAF_SIZE``), so
+that a leaf's triangles are eight consecutive doubles in each row.
+
+Vector lanes (:mod:`renderer.kernels.simd`). :func:`closest_hit` and :func:`any_hit` test
+a node's four child boxes as the lanes of one ``<4 x double>`` computation and a leaf's
+triangles as the lanes of one ``<8 x double>`` Moller-Trumbore test (lanes past the leaf's
+count masked), in the scalar test's arithmetic and order, so a hit is the one the scalar
+loop over the leaf finds (between equal distances the lower slot). On AVX-512 a leaf is one
+instruction per operation, on AVX2 two.
 
 Traversals take a scratch ``stack`` from :func:`new_stack` (``STACK_SIZE`` pairs of child
 reference and entry distance) so a caller can allocate it once per pixel instead of once
@@ -30,7 +39,11 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
+from . import simd
 from .jit import jit, jit_inline, jit_noalloc
 
 N_BINS = 16
@@ -48,6 +61,7 @@ class BVH(NamedTuple):
     children: np.ndarray  # [N, 4] int64 child references: node index (>= 0) or ~(first << 4 | count)
     tri_vertex: np.ndarray  # [T, 9] float64 in BVH order: v0 (0-2), e1 = v1 - v0 (3-5), e2 = v2 - v0 (6-8)
     tri_index: np.ndarray  # [T] int32 mesh triangle index of BVH slot i
+    tri_lanes: np.ndarray  # [9, T + MAX_LEAF_SIZE] float64: tri_vertex transposed, zero-padded (vector leaf tests)
 
 
 def build_bvh(positions: np.ndarray, triangles: np.ndarray) -> BVH:
@@ -62,7 +76,9 @@ def build_bvh(positions: np.ndarray, triangles: np.ndarray) -> BVH:
         raise ValueError("triangles: vertex index out of range of positions")
     node_min, node_max, node_child, node_count, tri_vertex, order = _build(positions, triangles)
     nodes, children = _collapse(node_min, node_max, node_child, node_count)
-    return BVH(nodes, children, tri_vertex, order)
+    tri_lanes = np.zeros((9, len(tri_vertex) + MAX_LEAF_SIZE))
+    tri_lanes[:, : len(tri_vertex)] = tri_vertex.T
+    return BVH(nodes, children, tri_vertex, order, tri_lanes)
 
 
 @jit
@@ -268,23 +284,130 @@ def _bin_of(c, c_min, extent):
     return min(max(b, 0), N_BINS - 1)
 
 
-@jit_inline
-def _lane_entry(box, lane, o, inv_d, t_min, t_max):
-    """Entry distance of the ray into child box ``lane`` of a wide node, inf on a miss.
+_V4 = simd.vector_type(4)
+_V8 = simd.vector_type(MAX_LEAF_SIZE)
 
-    The slab test is branch-free (all three slabs before one comparison): with incoherent
-    rays an early exit per axis is a branch the processor mispredicts, and the four lanes
-    of a node are then four independent chains of arithmetic the processor overlaps.
+
+@intrinsic
+def _child_entries(typingctx, box, o, inv_d, t_min, t_max):
+    """Entry distances of the ray into the four child boxes of a wide node, inf where it misses.
+
+    One slab test per box, the four boxes as the lanes of one ``<4 x double>`` computation
+    (the vector image of ``max(t_min, near slabs) <= min(t_max, far slabs)``). The test is
+    branch-free, all three slabs before one comparison: with incoherent rays an early exit
+    per axis is a branch the processor mispredicts.
     """
-    ax = (box[lane] - o[0]) * inv_d[0]
-    bx = (box[12 + lane] - o[0]) * inv_d[0]
-    ay = (box[4 + lane] - o[1]) * inv_d[1]
-    by = (box[16 + lane] - o[1]) * inv_d[1]
-    az = (box[8 + lane] - o[2]) * inv_d[2]
-    bz = (box[20 + lane] - o[2]) * inv_d[2]
-    t0 = max(max(t_min, min(ax, bx)), max(min(ay, by), min(az, bz)))
-    t1 = min(min(t_max, max(ax, bx)), min(max(ay, by), max(az, bz)))
-    return t0 if t0 <= t1 else np.inf
+    signature = types.UniTuple(types.float64, 4)(box, o, inv_d, t_min, t_max)
+
+    def codegen(context, builder, sig, args):
+        box_data = simd.array_data(context, builder, sig.args[0], args[0])
+        near, far = [], []
+        for axis in range(3):
+            origin = simd.splat(builder, builder.extract_value(args[1], axis), _V4)
+            inv = simd.splat(builder, builder.extract_value(args[2], axis), _V4)
+            ta = builder.fmul(builder.fsub(simd.load(builder, box_data, 4 * axis, _V4), origin), inv)
+            tb = builder.fmul(builder.fsub(simd.load(builder, box_data, 12 + 4 * axis, _V4), origin), inv)
+            near.append(simd.vmin(builder, ta, tb))
+            far.append(simd.vmax(builder, ta, tb))
+        lo, hi = simd.splat(builder, args[3], _V4), simd.splat(builder, args[4], _V4)
+        t0 = simd.vmax(builder, simd.vmax(builder, lo, near[0]), simd.vmax(builder, near[1], near[2]))
+        t1 = simd.vmin(builder, simd.vmin(builder, hi, far[0]), simd.vmin(builder, far[1], far[2]))
+        entry = builder.select(builder.fcmp_ordered("<=", t0, t1), t0, simd.constant(_V4, np.inf))
+        return context.make_tuple(builder, sig.return_type, simd.lanes_of(builder, entry))
+
+    return signature, codegen
+
+
+def _leaf_test(builder, data, stride, first, count, o, d, t_min, t_max):
+    """Moller-Trumbore of a leaf's (up to eight) triangles against one ray, as ``<8 x double>``.
+
+    The arithmetic of :func:`_hit_triangle` lane by lane; returns the hit mask and t, b1, b2.
+    Lanes at or past ``count`` belong to the next leaf (or the zero padding) and are masked.
+    """
+    mul, sub, add = builder.fmul, builder.fsub, builder.fadd
+
+    def field(k):
+        offset = builder.add(builder.mul(ir.Constant(simd.I64, k), stride), first)
+        return simd.load(builder, data, offset, _V8)
+
+    def dot(ax, ay, az, bx, by, bz):
+        return add(add(mul(ax, bx), mul(ay, by)), mul(az, bz))
+
+    v0x, v0y, v0z, e1x, e1y, e1z, e2x, e2y, e2z = (field(k) for k in range(9))
+    ox, oy, oz = (simd.splat(builder, builder.extract_value(o, k), _V8) for k in range(3))
+    dx, dy, dz = (simd.splat(builder, builder.extract_value(d, k), _V8) for k in range(3))
+    px = sub(mul(dy, e2z), mul(dz, e2y))
+    py = sub(mul(dz, e2x), mul(dx, e2z))
+    pz = sub(mul(dx, e2y), mul(dy, e2x))
+    det = dot(e1x, e1y, e1z, px, py, pz)
+    one, zero = simd.constant(_V8, 1.0), simd.constant(_V8, 0.0)
+    inv_det = builder.fdiv(one, det)
+    sx, sy, sz = sub(ox, v0x), sub(oy, v0y), sub(oz, v0z)
+    b1 = mul(dot(sx, sy, sz, px, py, pz), inv_det)
+    qx = sub(mul(sy, e1z), mul(sz, e1y))
+    qy = sub(mul(sz, e1x), mul(sx, e1z))
+    qz = sub(mul(sx, e1y), mul(sy, e1x))
+    b2 = mul(dot(dx, dy, dz, qx, qy, qz), inv_det)
+    t = mul(dot(e2x, e2y, e2z, qx, qy, qz), inv_det)
+    test = builder.fcmp_ordered
+    lane_index = ir.Constant(simd.vector_type(MAX_LEAF_SIZE, simd.I64), list(range(MAX_LEAF_SIZE)))
+    hit = builder.icmp_signed("<", lane_index, simd.splat(builder, count, simd.vector_type(MAX_LEAF_SIZE, simd.I64)))
+    for condition in (test("!=", det, zero), test(">=", b1, zero), test("<=", b1, one), test(">=", b2, zero),
+                      test("<=", add(b1, b2), one), test(">", t, simd.splat(builder, t_min, _V8)),
+                      test("<", t, simd.splat(builder, t_max, _V8))):
+        hit = builder.and_(hit, condition)
+    return hit, t, b1, b2
+
+
+def _leaf_arguments(context, builder, sig, args):
+    lanes_type = sig.args[0]
+    lanes = context.make_array(lanes_type)(context, builder, args[0])
+    stride = builder.extract_value(lanes.shape, 1)
+    first = builder.sext(args[1], simd.I64) if args[1].type.width < 64 else args[1]
+    count = builder.sext(args[2], simd.I64) if args[2].type.width < 64 else args[2]
+    return lanes.data, stride, first, count
+
+
+@intrinsic
+def _leaf_nearest(typingctx, tri_lanes, first, count, o, d, t_min, t_max):
+    """Nearest hit on (t_min, t_max) among BVH slots ``first .. first + count - 1``: ``(k, t, b1, b2)``.
+
+    ``k`` is the slot's offset from ``first``, -1 when none is hit. Between hits at the same
+    distance the lower slot wins, as in the scalar loop over the leaf.
+    """
+    signature = types.Tuple((types.int64, types.float64, types.float64, types.float64))(
+        tri_lanes, first, count, o, d, t_min, t_max)
+
+    def codegen(context, builder, sig, args):
+        data, stride, first_, count_ = _leaf_arguments(context, builder, sig, args)
+        hit, t, b1, b2 = _leaf_test(builder, data, stride, first_, count_, args[3], args[4], args[5], args[6])
+        inf = simd.constant(_V8, np.inf)
+        candidates = builder.select(hit, t, inf)
+        nearest = simd.horizontal_min(builder, candidates)
+        at_nearest = builder.and_(hit, builder.fcmp_ordered("==", candidates, simd.splat(builder, nearest, _V8)))
+        lane = simd.first_set_lane(builder, at_nearest)
+        found = builder.icmp_signed("<", lane, ir.Constant(simd.I64, MAX_LEAF_SIZE))
+        safe_lane = builder.select(found, lane, ir.Constant(simd.I64, 0))
+        values = [builder.select(found, lane, ir.Constant(simd.I64, -1)),
+                  builder.select(found, nearest, ir.Constant(simd.F64, np.inf)),
+                  builder.extract_element(b1, safe_lane), builder.extract_element(b2, safe_lane)]
+        return context.make_tuple(builder, sig.return_type, values)
+
+    return signature, codegen
+
+
+@intrinsic
+def _leaf_blocked(typingctx, tri_lanes, first, count, o, d, t_min, t_max):
+    """Whether any of BVH slots ``first .. first + count - 1`` is hit on (t_min, t_max)."""
+    signature = types.boolean(tri_lanes, first, count, o, d, t_min, t_max)
+
+    def codegen(context, builder, sig, args):
+        data, stride, first_, count_ = _leaf_arguments(context, builder, sig, args)
+        hit, _, _, _ = _leaf_test(builder, data, stride, first_, count_, args[3], args[4], args[5], args[6])
+        bits = builder.bitcast(hit, ir.IntType(MAX_LEAF_SIZE))
+        return builder.icmp_unsigned("!=", bits, ir.Constant(ir.IntType(MAX_LEAF_SIZE), 0))
+
+    return signature, codegen
 
 
 @jit_inline
@@ -364,11 +487,12 @@ def _push_nearest_first(stack, top, t0, r0, t1, r1, t2, r2, t3, r3):
 
 @jit_inline
 def _push_entered(stack, top, box, refs, o, inv_d, t_min, t_max):
-    """Push every child of a wide node whose box the ray enters; the new stack size."""
-    top = _push_if(stack, top, refs[3], _lane_entry(box, 3, o, inv_d, t_min, t_max))
-    top = _push_if(stack, top, refs[2], _lane_entry(box, 2, o, inv_d, t_min, t_max))
-    top = _push_if(stack, top, refs[1], _lane_entry(box, 1, o, inv_d, t_min, t_max))
-    return _push_if(stack, top, refs[0], _lane_entry(box, 0, o, inv_d, t_min, t_max))
+    """Push every child of a wide node whose box the ray enters, in the tree's order; the new stack size."""
+    t0, t1, t2, t3 = _child_entries(box, o, inv_d, t_min, t_max)
+    top = _push_if(stack, top, refs[3], t3)
+    top = _push_if(stack, top, refs[2], t2)
+    top = _push_if(stack, top, refs[1], t1)
+    return _push_if(stack, top, refs[0], t0)
 
 
 @jit_noalloc
@@ -380,28 +504,24 @@ def closest_hit(bvh, o, d, t_min, t_max, stack):
     is visited at once and the others are pushed with their distance; a popped entry
     farther than the nearest hit found since is skipped.
     """
-    nodes, children, tris = bvh.nodes, bvh.children, bvh.tri_vertex
+    nodes, children, tri_lanes = bvh.nodes, bvh.children, bvh.tri_lanes
     inv_d = _inverse(d)
     best_t, best_j, best_b1, best_b2 = t_max, -1, 0.0, 0.0
     ref = 0
     top = 0  # number of (reference, distance) pairs on the stack
     while True:
         if ref >= 0:
-            box, refs = nodes[ref], children[ref]
-            t0, r0 = _lane_entry(box, 0, o, inv_d, t_min, best_t), refs[0]
-            t1, r1 = _lane_entry(box, 1, o, inv_d, t_min, best_t), refs[1]
-            t2, r2 = _lane_entry(box, 2, o, inv_d, t_min, best_t), refs[2]
-            t3, r3 = _lane_entry(box, 3, o, inv_d, t_min, best_t), refs[3]
-            top, t0, r0 = _push_nearest_first(stack, top, t0, r0, t1, r1, t2, r2, t3, r3)
+            refs = children[ref]
+            t0, t1, t2, t3 = _child_entries(nodes[ref], o, inv_d, t_min, best_t)
+            top, t0, r0 = _push_nearest_first(stack, top, t0, refs[0], t1, refs[1], t2, refs[2], t3, refs[3])
             if t0 != np.inf:
                 ref = r0
                 continue
         else:
             first, count = _leaf_range(ref)
-            for j in range(first, first + count):
-                t, b1, b2 = _hit_triangle(tris, j, o, d, t_min, best_t)
-                if t < best_t:
-                    best_t, best_j, best_b1, best_b2 = t, j, b1, b2
+            k, t, b1, b2 = _leaf_nearest(tri_lanes, first, count, o, d, t_min, best_t)
+            if k >= 0:
+                best_t, best_j, best_b1, best_b2 = t, first + k, b1, b2
         # pop the nearest pending entry that can still hold a nearer hit
         pending = False
         while top > 0 and not pending:
@@ -418,7 +538,7 @@ def closest_hit(bvh, o, d, t_min, t_max, stack):
 @jit_noalloc
 def any_hit(bvh, o, d, t_min, t_max, stack):
     """True when some triangle is hit at a t in (t_min, t_max) (shadow rays)."""
-    nodes, children, tris = bvh.nodes, bvh.children, bvh.tri_vertex
+    nodes, children, tri_lanes = bvh.nodes, bvh.children, bvh.tri_lanes
     inv_d = _inverse(d)
     ref, top = 0, 0
     while True:
@@ -426,10 +546,8 @@ def any_hit(bvh, o, d, t_min, t_max, stack):
             top = _push_entered(stack, top, nodes[ref], children[ref], o, inv_d, t_min, t_max)
         else:
             first, count = _leaf_range(ref)
-            for j in range(first, first + count):
-                t, _, _ = _hit_triangle(tris, j, o, d, t_min, t_max)
-                if t < t_max:
-                    return True
+            if _leaf_blocked(tri_lanes, first, count, o, d, t_min, t_max):
+                return True
         if top == 0:
             return False
         top -= 1

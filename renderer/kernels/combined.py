@@ -60,6 +60,7 @@ from .bdpt_walk import DELTA, MAX_VERTICES, camera_subpath, incoming, light_subp
 from .bsdf import bsdf_eval, lambertian_eval
 from .data import KernelScene
 from .jit import jit, jit_noalloc, parallel_jit
+from .materials import kind_of
 from .mirror import leading_mirrors
 from .rng import mix64, sample_key
 
@@ -126,7 +127,7 @@ def _lambertian_share(mats, cam, t, light, s, nee, eye):
         to_light = vec.normalize(vec.sub(position(cam, t - 1), position(cam, t - 2)))
         onwards = position(cam, t - 3)
     m = material(verts, k)
-    if mats.kind[m] == DIFFUSE:
+    if kind_of(mats, m) == DIFFUSE:
         return 1.0, 1.0, 1.0
     wi = local_direction(verts, k, vec.normalize(vec.sub(onwards, position(verts, k))))
     wo = local_direction(verts, k, to_light)
@@ -142,7 +143,7 @@ def _lambertian_share_of(mats, verts, k, towards, f):
     evaluated again.
     """
     m = material(verts, k)
-    if mats.kind[m] == DIFFUSE:
+    if kind_of(mats, m) == DIFFUSE:
         return 1.0, 1.0, 1.0
     wi = local_direction(verts, k, incoming(verts, k))
     wo = local_direction(verts, k, vec.normalize(vec.sub(towards, position(verts, k))))

@@ -12,11 +12,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from renderer.scene.model import BLEND, CONDUCTOR, DIFFUSE, ROUGH_CONDUCTOR, Materials, Mesh, Scene
+from renderer.scene.model import BLEND, CONDUCTOR, DIFFUSE, ROUGH_CONDUCTOR, Mesh, Scene
 
 from .bvh import BVH, build_bvh
 from .camera import CameraData, camera_data
 from .lights import Lights, build_lights
+from .materials import material_table
 
 
 class EmitterData(NamedTuple):
@@ -29,7 +30,7 @@ class KernelScene(NamedTuple):
     """Everything a kernel reads: mesh, materials, emitters, BVH, light tables, camera."""
 
     mesh: Mesh
-    materials: Materials
+    materials: np.ndarray  # [M, 9] material table (renderer.kernels.materials)
     emitters: EmitterData
     bvh: BVH
     lights: Lights
@@ -89,15 +90,7 @@ def prepare_scene(scene: Scene) -> tuple[KernelScene, float]:
         np.ascontiguousarray(scene.mesh.emitter, dtype=np.int32),
         np.ascontiguousarray(scene.mesh.shape, dtype=np.int32),
     )
-    mats = scene.materials
-    materials = Materials(
-        np.ascontiguousarray(mats.kind, dtype=np.int32),
-        np.ascontiguousarray(mats.reflectance, dtype=np.float64).reshape(-1, 3),
-        np.ascontiguousarray(mats.alpha, dtype=np.float64),
-        np.ascontiguousarray(mats.weight, dtype=np.float64),
-        np.ascontiguousarray(mats.children, dtype=np.int32).reshape(-1, 2),
-        np.ascontiguousarray(mats.twosided, dtype=np.int32),
-    )
+    materials = material_table(scene.materials)
     radiance = np.ascontiguousarray(scene.emitters.radiance, dtype=np.float64).reshape(-1, 3)
     build_bvh(mesh.positions[:3], np.zeros((1, 3), dtype=np.int32))
     start = time.perf_counter()

@@ -46,6 +46,7 @@ from .geometry import offset_origin, sample_triangle_barycentrics, surface_point
 from .jit import jit, jit_noalloc, parallel_jit
 from .lattice import lattice_patch
 from .lights import emitted, first_light_hit, light_pdf_a, sample_light_point
+from .materials import kind_of, twosided_of
 from .packet import LANES, clear_lane, new_packet, packet_any_hit, set_ray
 from .rng import sample_key, uniform
 
@@ -303,7 +304,7 @@ def _patch_samples(scene, bundle, seed, p, stack, shadow, direction, le_over_pdf
     i, j, down = _patch_cell(n, p - bundle.tri_patch_offset[tri])
     key = sample_key(seed, _PATCH_STREAM + p, 0)
     s0, s1, s2, s3, s4 = uniform(key, 0), uniform(key, 1), uniform(key, 2), uniform(key, 3), uniform(key, 4)
-    two_sided = scene.materials.twosided[mesh.material[tri]] == 1
+    two_sided = twosided_of(scene.materials, mesh.material[tri])
     n_samples = direction.shape[1]
     for first in range(0, n_samples, 2 * LANES):  # LANES pairs at a time
         n_rays = 0
@@ -423,7 +424,7 @@ def _cache_parallel(mesh, materials, bundle, direction, le_over_pdf, pdf_w, lamb
     # dropped the writes into the arrays of a tuple argument
     for p in prange(pdf_w.shape[0]):
         m = mesh.material[bundle.patch_triangle[p]]
-        if materials.kind[m] != DIFFUSE and not every_patch:
+        if kind_of(materials, m) != DIFFUSE and not every_patch:
             continue
         samples = PatchLightSamples(direction, le_over_pdf, pdf_w, lambertian, cached)
         n_g = (bundle.tri_normal[bundle.patch_triangle[p], 0], bundle.tri_normal[bundle.patch_triangle[p], 1],

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 from . import vec
-from .jit import jit_noalloc
+from .jit import jit_inline, jit_noalloc
 
 
 @jit_noalloc
@@ -29,7 +29,7 @@ def triangle_area(positions, triangles, tri):
     return 0.5 * vec.length(vec.cross(vec.sub(p1, p0), vec.sub(p2, p0)))
 
 
-@jit_noalloc
+@jit_inline
 def surface_point(positions, normals, triangles, tri, b1, b2):
     """Position, geometric normal ``n_g`` and shading normal ``n_s`` at barycentrics (b1, b2).
 

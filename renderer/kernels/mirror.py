@@ -29,6 +29,7 @@ from .bvh import closest_hit
 from .frame import frame_from_normal, to_local, to_world
 from .geometry import offset_origin, surface_point
 from .jit import jit_noalloc
+from .materials import kind_of
 
 MAX_MIRRORS = 8  # mirror reflections an eye ray is carried through, at most
 
@@ -36,7 +37,7 @@ MAX_MIRRORS = 8  # mirror reflections an eye ray is carried through, at most
 @jit_noalloc
 def is_mirror(scene, tri):
     """Whether triangle ``tri`` is a followed mirror: every lobe an ideal mirror, no emission."""
-    return scene.materials.kind[scene.mesh.material[tri]] == CONDUCTOR and scene.mesh.emitter[tri] < 0
+    return kind_of(scene.materials, scene.mesh.material[tri]) == CONDUCTOR and scene.mesh.emitter[tri] < 0
 
 
 @jit_noalloc

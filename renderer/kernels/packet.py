@@ -30,21 +30,18 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from llvmlite import ir
 from numba import types
-from numba.core import cgutils
 from numba.extending import intrinsic
 
 from .bvh import _leaf_range, _push_if, _push_nearest_first
 from .jit import jit, jit_inline, jit_noalloc
+from . import simd
 
 LANES = 4
 _RAY_D = 12  # offsets of the direction and inverse-direction blocks in Packet.ray
 _RAY_INV_D = 24
-_F64 = ir.DoubleType()
-_I32 = ir.IntType(32)
-_V4 = ir.VectorType(_F64, LANES)
-_VI4 = ir.VectorType(ir.IntType(64), LANES)
+_V4 = simd.vector_type(LANES)
+_VI4 = simd.vector_type(LANES, simd.I64)
 
 
 class Packet(NamedTuple):
@@ -87,69 +84,39 @@ def clear_lane(packet, lane):
     packet.best_t[lane] = -1.0
 
 
-def _data(context, builder, array_type, array):
-    return context.make_array(array_type)(context, builder, array).data
-
-
-def _load4(builder, data, offset, vector_type=_V4):
-    pointer = builder.bitcast(cgutils.gep(builder, data, offset), vector_type.as_pointer())
-    return builder.load(pointer, align=8)
-
-
-def _store4(builder, value, data, offset, vector_type=_V4):
-    pointer = builder.bitcast(cgutils.gep(builder, data, offset), vector_type.as_pointer())
-    builder.store(value, pointer, align=8)
-
-
-def _splat(builder, scalar, vector_type=_V4):
-    vector = ir.Constant(vector_type, ir.Undefined)
-    for lane in range(LANES):
-        vector = builder.insert_element(vector, scalar, ir.Constant(_I32, lane))
-    return vector
-
-
-def _min(builder, x, y):
-    """numba's ``min(x, y)`` lane by lane: y where y < x, else x."""
-    return builder.select(builder.fcmp_ordered("<", y, x), y, x)
-
-
-def _max(builder, x, y):
-    """numba's ``max(x, y)`` lane by lane: y where y > x, else x."""
-    return builder.select(builder.fcmp_ordered(">", y, x), y, x)
-
-
 @intrinsic
 def _nearest_entry(typingctx, box, lane, ray, best_t):
     """Least entry distance of the packet's rays into child box ``lane`` (inf if none enters).
 
-    Per ray the slab test of ``bvh._lane_entry`` on (0, best_t), then the minimum over rays.
+    Per ray the slab test of ``bvh._child_entries`` on (0, best_t), then the minimum over rays.
     """
     signature = types.float64(box, lane, ray, best_t)
 
     def codegen(context, builder, sig, args):
-        box_data = _data(context, builder, sig.args[0], args[0])
-        ray_data = _data(context, builder, sig.args[2], args[2])
-        best_t_data = _data(context, builder, sig.args[3], args[3])
+        box_data = simd.array_data(context, builder, sig.args[0], args[0])
+        ray_data = simd.array_data(context, builder, sig.args[2], args[2])
+        best_t_data = simd.array_data(context, builder, sig.args[3], args[3])
         child = args[1]
 
         def corner(offset):
-            index = builder.add(child, ir.Constant(child.type, offset))
-            return _splat(builder, builder.load(builder.gep(box_data, [index])))
+            index = builder.add(child, child.type(offset))
+            return simd.splat(builder, builder.load(builder.gep(box_data, [index])), _V4)
 
         near, far = [], []
         for axis in range(3):
-            origin = _load4(builder, ray_data, 4 * axis)
-            inv_d = _load4(builder, ray_data, _RAY_INV_D + 4 * axis)
+            origin = simd.load(builder, ray_data, 4 * axis, _V4)
+            inv_d = simd.load(builder, ray_data, _RAY_INV_D + 4 * axis, _V4)
             ta = builder.fmul(builder.fsub(corner(4 * axis), origin), inv_d)
             tb = builder.fmul(builder.fsub(corner(12 + 4 * axis), origin), inv_d)
-            near.append(_min(builder, ta, tb))
-            far.append(_max(builder, ta, tb))
-        zero = ir.Constant(_V4, [0.0] * LANES)
-        t0 = _max(builder, _max(builder, zero, near[0]), _max(builder, near[1], near[2]))
-        t1 = _min(builder, _min(builder, _load4(builder, best_t_data, 0), far[0]), _min(builder, far[1], far[2]))
-        entry = builder.select(builder.fcmp_ordered("<=", t0, t1), t0, ir.Constant(_V4, [np.inf] * LANES))
-        lanes = [builder.extract_element(entry, ir.Constant(_I32, k)) for k in range(LANES)]
-        return _min(builder, _min(builder, lanes[0], lanes[1]), _min(builder, lanes[2], lanes[3]))
+            near.append(simd.vmin(builder, ta, tb))
+            far.append(simd.vmax(builder, ta, tb))
+        zero = simd.constant(_V4, 0.0)
+        t0 = simd.vmax(builder, simd.vmax(builder, zero, near[0]), simd.vmax(builder, near[1], near[2]))
+        far_limit = simd.load(builder, best_t_data, 0, _V4)
+        t1 = simd.vmin(builder, simd.vmin(builder, far_limit, far[0]), simd.vmin(builder, far[1], far[2]))
+        entry = builder.select(builder.fcmp_ordered("<=", t0, t1), t0, simd.constant(_V4, np.inf))
+        lanes = simd.lanes_of(builder, entry)
+        return simd.vmin(builder, simd.vmin(builder, lanes[0], lanes[1]), simd.vmin(builder, lanes[2], lanes[3]))
 
     return signature, codegen
 
@@ -164,13 +131,14 @@ def _hit_triangle(typingctx, tri, slot, ray, best_t, best_j, best_b1, best_b2):
     signature = types.void(tri, slot, ray, best_t, best_j, best_b1, best_b2)
 
     def codegen(context, builder, sig, args):
-        tri_data = _data(context, builder, sig.args[0], args[0])
-        ray_data = _data(context, builder, sig.args[2], args[2])
-        best_t_data, best_j_data, b1_data, b2_data = (_data(context, builder, sig.args[i], args[i]) for i in (3, 4, 5, 6))
+        tri_data = simd.array_data(context, builder, sig.args[0], args[0])
+        ray_data = simd.array_data(context, builder, sig.args[2], args[2])
+        best_t_data, best_j_data, b1_data, b2_data = (
+            simd.array_data(context, builder, sig.args[i], args[i]) for i in (3, 4, 5, 6))
         v0x, v0y, v0z, e1x, e1y, e1z, e2x, e2y, e2z = (
-            _splat(builder, builder.load(cgutils.gep(builder, tri_data, i))) for i in range(9))
-        ox, oy, oz = (_load4(builder, ray_data, 4 * axis) for axis in range(3))
-        dx, dy, dz = (_load4(builder, ray_data, _RAY_D + 4 * axis) for axis in range(3))
+            simd.splat(builder, builder.load(builder.gep(tri_data, [simd.I64(i)])), _V4) for i in range(9))
+        ox, oy, oz = (simd.load(builder, ray_data, 4 * axis, _V4) for axis in range(3))
+        dx, dy, dz = (simd.load(builder, ray_data, _RAY_D + 4 * axis, _V4) for axis in range(3))
         mul, sub, add = builder.fmul, builder.fsub, builder.fadd
 
         def dot(ax, ay, az, bx, by, bz):
@@ -180,8 +148,8 @@ def _hit_triangle(typingctx, tri, slot, ray, best_t, best_j, best_b1, best_b2):
         py = sub(mul(dz, e2x), mul(dx, e2z))
         pz = sub(mul(dx, e2y), mul(dy, e2x))
         det = dot(e1x, e1y, e1z, px, py, pz)
-        one = ir.Constant(_V4, [1.0] * LANES)
-        zero = ir.Constant(_V4, [0.0] * LANES)
+        one = simd.constant(_V4, 1.0)
+        zero = simd.constant(_V4, 0.0)
         inv_det = builder.fdiv(one, det)
         sx, sy, sz = sub(ox, v0x), sub(oy, v0y), sub(oz, v0z)
         b1 = mul(dot(sx, sy, sz, px, py, pz), inv_det)
@@ -190,17 +158,17 @@ def _hit_triangle(typingctx, tri, slot, ray, best_t, best_j, best_b1, best_b2):
         qz = sub(mul(sx, e1y), mul(sy, e1x))
         b2 = mul(dot(dx, dy, dz, qx, qy, qz), inv_det)
         t = mul(dot(e2x, e2y, e2z, qx, qy, qz), inv_det)
-        best_t = _load4(builder, best_t_data, 0)
+        best_t = simd.load(builder, best_t_data, 0, _V4)
         test = builder.fcmp_ordered
         hit = builder.and_(test("!=", det, zero), test(">=", b1, zero))
         for condition in (test("<=", b1, one), test(">=", b2, zero), test("<=", add(b1, b2), one),
                           test(">", t, zero), test("<", t, best_t)):
             hit = builder.and_(hit, condition)
-        _store4(builder, builder.select(hit, t, best_t), best_t_data, 0)
-        slots = _splat(builder, args[1], _VI4)
-        _store4(builder, builder.select(hit, slots, _load4(builder, best_j_data, 0, _VI4)), best_j_data, 0, _VI4)
-        _store4(builder, builder.select(hit, b1, _load4(builder, b1_data, 0)), b1_data, 0)
-        _store4(builder, builder.select(hit, b2, _load4(builder, b2_data, 0)), b2_data, 0)
+        simd.store(builder, builder.select(hit, t, best_t), best_t_data, 0, _V4)
+        slots = simd.splat(builder, args[1], _VI4)
+        simd.store(builder, builder.select(hit, slots, simd.load(builder, best_j_data, 0, _VI4)), best_j_data, 0, _VI4)
+        simd.store(builder, builder.select(hit, b1, simd.load(builder, b1_data, 0, _V4)), b1_data, 0, _V4)
+        simd.store(builder, builder.select(hit, b2, simd.load(builder, b2_data, 0, _V4)), b2_data, 0, _V4)
         return context.get_dummy_value()
 
     return signature, codegen

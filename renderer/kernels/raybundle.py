@@ -54,6 +54,7 @@ from .jit import jit, jit_inline, jit_noalloc, parallel_jit
 from .lattice import locate
 from .packet import LANES, clear_lane, new_packet, packet_closest_hit, packet_direction, set_ray
 from .lights import emitted
+from .materials import twosided_of
 from .mirror import through_mirrors
 from .rng import sample_key, uniform
 
@@ -423,7 +424,7 @@ def _reflect_patch(scene, bundle, source, flux, d_in, d_out, state, layers, p):
     n_g = vec.row(bundle.tri_normal, tri)
     n_s = vec.row(bundle.patch_normal, p)
     for side in range(2):
-        if side == 1 and materials.twosided[m] == 0:
+        if side == 1 and not twosided_of(materials, m):
             for c in range(n_channels):
                 state[p, 1, c] = 0.0
             continue
@@ -751,7 +752,7 @@ def _eye_sample(scene, bundle, pixel, k, eye_spp, s, seed, stack, patch, triangl
     x, n_g, n_s = surface_point(mesh.positions, mesh.normals, mesh.triangles, tri, b1, b2)
     w = vec.neg(d)
     sd = side_towards(n_g, w)
-    if sd == 1 and scene.materials.twosided[mesh.material[tri]] == 0:
+    if sd == 1 and not twosided_of(scene.materials, mesh.material[tri]):
         return
     patch[s] = locate_patch(bundle, tri, b1, b2, vertex, vertex_weight, s)
     side[s] = sd

@@ -13,6 +13,7 @@ import pytest
 from misseries.testing.chi2 import SphericalDomain, chi2_test, integrate_cells
 from renderer.kernels import bsdf
 from renderer.kernels.jit import jit
+from renderer.kernels.materials import material_table
 from renderer.kernels.rng import sample_key, uniform
 from tests.renderer.handmade import blend, conductor, diffuse, materials, rough
 
@@ -31,7 +32,7 @@ ROWS = [
     conductor((1.0, 1.0, 1.0)),  # 10
     blend(9, 2, 0.5, twosided=1),  # 11
 ]
-MATS = materials(ROWS)
+MATS = material_table(materials(ROWS))
 NONDELTA = (0, 1, 2, 3, 4, 5, 6, 11)
 
 
@@ -195,7 +196,7 @@ def test_every_sampler_matches_its_pdf():
 
 def test_chi_square_rejects_a_sampler_with_a_wrong_pdf():
     # mutation: the GGX pdf evaluated with alpha 10% too large must fail the same test
-    wrong = materials([rough((1, 1, 1), 0.33)])
+    wrong = material_table(materials([rough((1, 1, 1), 0.33)]))
     wi = direction(50, 20)
     result = chi2_test(lambda n: _sample_many(MATS, 2, wi, 300, n)[0],
                        lambda w: _pdf_many(wrong, 0, wi, np.ascontiguousarray(w)), SphericalDomain(), 300_000,

@@ -107,6 +107,36 @@ def test_closest_and_any_hit_match_brute_force(n_tris, clustered):
     assert n_hits > 400
 
 
+
+@jit
+def _closest_and_scalar_test(bvh, slot_of, origins, dirs):
+    """Per ray: the closest hit's (t, b1, b2), and the scalar triangle test's on the triangle it names."""
+    n = origins.shape[0]
+    out = np.full((n, 6), np.nan)
+    stack = B.new_stack()
+    for i in range(n):
+        o = (origins[i, 0], origins[i, 1], origins[i, 2])
+        d = (dirs[i, 0], dirs[i, 1], dirs[i, 2])
+        tri, t, b1, b2 = B.closest_hit(bvh, o, d, 0.0, np.inf, stack)
+        if tri >= 0:
+            t_s, b1_s, b2_s = B._hit_triangle(bvh.tri_vertex, slot_of[tri], o, d, 0.0, np.inf)
+            out[i] = t, b1, b2, t_s, b1_s, b2_s
+    return out
+
+
+def test_vector_leaf_tests_compute_the_scalar_tests_bits():
+    # the <8 x double> leaf test must do the scalar Moller-Trumbore's arithmetic in its order
+    # (no fused multiply-add, no reassociation): the same t and barycentrics to the last bit
+    rng = np.random.default_rng(5)
+    positions, triangles = soup(rng, 500, clustered=True)
+    bvh = B.build_bvh(positions, triangles)
+    slot_of = np.argsort(bvh.tri_index).astype(np.int64)
+    origins, dirs = rays(rng, 3000, positions, triangles)
+    out = _closest_and_scalar_test(bvh, slot_of, origins, dirs)
+    hit = ~np.isnan(out[:, 0])
+    assert hit.sum() > 1000
+    assert np.array_equal(out[hit, :3], out[hit, 3:])
+
 @jit
 def _load_packet(packet, origins, dirs, t_max, first, n_lanes):
     """Rays ``first ..`` into the packet's first ``n_lanes`` lanes (fewer at the end); the other lanes empty."""

@@ -15,6 +15,7 @@ from renderer.kernels import firstshot
 from renderer.kernels.bvh import any_hit, new_stack
 from renderer.kernels.data import prepare_scene
 from renderer.kernels.geometry import surface_point
+from renderer.kernels.materials import twosided_of
 from renderer.kernels.raybundle import (
     accumulate_frame,
     bundle_gather,
@@ -611,7 +612,7 @@ def _patch_shot_one_ray_at_a_time(scene, bundle, seed, direction, le_over_pdf, p
         i, j, down = firstshot._patch_cell(n, p - bundle.tri_patch_offset[tri])
         key = sample_key(seed, firstshot._PATCH_STREAM + p, 0)
         s0, s1, s2, s3, s4 = uniform(key, 0), uniform(key, 1), uniform(key, 2), uniform(key, 3), uniform(key, 4)
-        two_sided = scene.materials.twosided[mesh.material[tri]] == 1
+        two_sided = twosided_of(scene.materials, mesh.material[tri])
         for k in range(n_samples):
             u0, u1, u2 = firstshot._spread(k // 2, s0, s1, s2)
             v2 = s4 + k * firstshot._ALPHA[0]
