@@ -1,9 +1,11 @@
 """Four rays at once through the four-wide BVH: closest hits with explicit SIMD lanes.
 
 A path tracer's rays of one pixel (its samples at the same depth) are traced as a packet
-of ``LANES`` rays: one traversal visits every node that any lane enters, and the box and
-triangle tests of the four lanes run as one vector operation on ``<4 x double>`` LLVM
-vectors. The lanes are written with numba intrinsics because numba compiles with LLVM's
+of ``LANES`` rays: one traversal visits every node that any lane enters. At a node each ray
+tests the four child boxes as one ``<4 x double>`` operation and the rays' entries are folded
+box by box into the least (one vector per ray, not one per box: 2-4% fewer seconds per path
+sample on room, 1-2% on the Cornell scenes); at a leaf each triangle is tested against the
+four rays as one vector operation. The lanes are written with numba intrinsics because numba compiles with LLVM's
 SLP vectoriser off and fully unrolls four-trip loops before the loop vectoriser sees them,
 so four lanes of ordinary scalar code stay scalar (measured: 2x slower than one ray at a
 time). Every vector operation is the scalar one of :mod:`renderer.kernels.bvh` in the same
@@ -85,38 +87,40 @@ def clear_lane(packet, lane):
 
 
 @intrinsic
-def _nearest_entry(typingctx, box, lane, ray, best_t):
-    """Least entry distance of the packet's rays into child box ``lane`` (inf if none enters).
+def _nearest_entries(typingctx, box, ray, best_t):
+    """Least entry distance of the packet's rays into each child box of a wide node (inf if none enters).
 
-    Per ray the slab test of ``bvh._child_entries`` on (0, best_t), then the minimum over rays.
+    Per ray the slab test of ``bvh._child_entries`` on (0, best_t), the four boxes as the lanes
+    of one vector, then the minimum over the rays, box by box.
     """
-    signature = types.float64(box, lane, ray, best_t)
+    signature = types.UniTuple(types.float64, 4)(box, ray, best_t)
 
     def codegen(context, builder, sig, args):
         box_data = simd.array_data(context, builder, sig.args[0], args[0])
-        ray_data = simd.array_data(context, builder, sig.args[2], args[2])
-        best_t_data = simd.array_data(context, builder, sig.args[3], args[3])
-        child = args[1]
+        ray_data = simd.array_data(context, builder, sig.args[1], args[1])
+        best_t_data = simd.array_data(context, builder, sig.args[2], args[2])
 
-        def corner(offset):
-            index = builder.add(child, child.type(offset))
-            return simd.splat(builder, builder.load(builder.gep(box_data, [index])), _V4)
+        def scalar(data, index):
+            return builder.load(builder.gep(data, [simd.I64(index)]))
 
-        near, far = [], []
-        for axis in range(3):
-            origin = simd.load(builder, ray_data, 4 * axis, _V4)
-            inv_d = simd.load(builder, ray_data, _RAY_INV_D + 4 * axis, _V4)
-            ta = builder.fmul(builder.fsub(corner(4 * axis), origin), inv_d)
-            tb = builder.fmul(builder.fsub(corner(12 + 4 * axis), origin), inv_d)
-            near.append(simd.vmin(builder, ta, tb))
-            far.append(simd.vmax(builder, ta, tb))
+        corners = [simd.load(builder, box_data, 4 * k, _V4) for k in range(6)]
         zero = simd.constant(_V4, 0.0)
-        t0 = simd.vmax(builder, simd.vmax(builder, zero, near[0]), simd.vmax(builder, near[1], near[2]))
-        far_limit = simd.load(builder, best_t_data, 0, _V4)
-        t1 = simd.vmin(builder, simd.vmin(builder, far_limit, far[0]), simd.vmin(builder, far[1], far[2]))
-        entry = builder.select(builder.fcmp_ordered("<=", t0, t1), t0, simd.constant(_V4, np.inf))
-        lanes = simd.lanes_of(builder, entry)
-        return simd.vmin(builder, simd.vmin(builder, lanes[0], lanes[1]), simd.vmin(builder, lanes[2], lanes[3]))
+        nearest = None
+        for lane in range(LANES):
+            near, far = [], []
+            for axis in range(3):
+                origin = simd.splat(builder, scalar(ray_data, 4 * axis + lane), _V4)
+                inv_d = simd.splat(builder, scalar(ray_data, _RAY_INV_D + 4 * axis + lane), _V4)
+                ta = builder.fmul(builder.fsub(corners[axis], origin), inv_d)
+                tb = builder.fmul(builder.fsub(corners[3 + axis], origin), inv_d)
+                near.append(simd.vmin(builder, ta, tb))
+                far.append(simd.vmax(builder, ta, tb))
+            far_limit = simd.splat(builder, scalar(best_t_data, lane), _V4)
+            t0 = simd.vmax(builder, simd.vmax(builder, zero, near[0]), simd.vmax(builder, near[1], near[2]))
+            t1 = simd.vmin(builder, simd.vmin(builder, far_limit, far[0]), simd.vmin(builder, far[1], far[2]))
+            entry = builder.select(builder.fcmp_ordered("<=", t0, t1), t0, simd.constant(_V4, np.inf))
+            nearest = entry if nearest is None else simd.vmin(builder, nearest, entry)
+        return context.make_tuple(builder, sig.return_type, simd.lanes_of(builder, nearest))
 
     return signature, codegen
 
@@ -198,12 +202,9 @@ def packet_closest_hit(bvh, packet, stack):
     ref, top = 0, 0
     while True:
         if ref >= 0:
-            box, refs = nodes[ref], children[ref]
-            t0, r0 = _nearest_entry(box, 0, ray, best_t), refs[0]
-            t1, r1 = _nearest_entry(box, 1, ray, best_t), refs[1]
-            t2, r2 = _nearest_entry(box, 2, ray, best_t), refs[2]
-            t3, r3 = _nearest_entry(box, 3, ray, best_t), refs[3]
-            top, t0, r0 = _push_nearest_first(stack, top, t0, r0, t1, r1, t2, r2, t3, r3)
+            refs = children[ref]
+            t0, t1, t2, t3 = _nearest_entries(nodes[ref], ray, best_t)
+            top, t0, r0 = _push_nearest_first(stack, top, t0, refs[0], t1, refs[1], t2, refs[2], t3, refs[3])
             if t0 != np.inf:
                 ref = r0
                 continue
@@ -239,11 +240,12 @@ def packet_any_hit(bvh, packet, stack):
     ref, top = 0, 0
     while True:
         if ref >= 0:
-            box, refs = nodes[ref], children[ref]
-            top = _push_if(stack, top, refs[3], _nearest_entry(box, 3, ray, best_t))
-            top = _push_if(stack, top, refs[2], _nearest_entry(box, 2, ray, best_t))
-            top = _push_if(stack, top, refs[1], _nearest_entry(box, 1, ray, best_t))
-            top = _push_if(stack, top, refs[0], _nearest_entry(box, 0, ray, best_t))
+            refs = children[ref]
+            t0, t1, t2, t3 = _nearest_entries(nodes[ref], ray, best_t)
+            top = _push_if(stack, top, refs[3], t3)
+            top = _push_if(stack, top, refs[2], t2)
+            top = _push_if(stack, top, refs[1], t1)
+            top = _push_if(stack, top, refs[0], t0)
         else:
             first, count = _leaf_range(ref)
             for j in range(first, first + count):
