@@ -2,6 +2,9 @@
 
 ``mats`` is the scene's material table (:mod:`renderer.kernels.materials`: one row of
 floats per material, so that a BSDF call passes one array and LLVM inlines it), ``m`` a row.
+The leaf lobes and GGX pieces are inlined by numba into the dispatching functions below
+(each compiled once, so the compile time does not grow with the callers): called, they
+returned their tuples through the stack, which the dispatchers then read back stalled.
 
 Vocabulary. Directions are in the local shading frame (normal = +z) and both point away
 from the surface: ``wi`` is the fixed direction (towards the previous vertex: the camera
@@ -34,14 +37,14 @@ import math
 from renderer.scene.model import BLEND, CONDUCTOR, DIFFUSE, ROUGH_CONDUCTOR
 
 from . import vec
-from .jit import jit_noalloc
+from .jit import jit_inline, jit_noalloc
 from .materials import alpha_of, child_of, kind_of, reflectance_of, twosided_of, weight_of
 
 _BLACK = (0.0, 0.0, 0.0)
 _INV_PI = 1.0 / math.pi
 
 
-@jit_noalloc
+@jit_inline
 def _front(mats, m, wi, wo):
     """Mirror (wi, wo) to the front side for a two-sided material seen from behind."""
     if twosided_of(mats, m) and wi[2] < 0.0:
@@ -52,7 +55,7 @@ def _front(mats, m, wi, wo):
 # --- GGX microfacet distribution (alpha used as is) ---------------------------------
 
 
-@jit_noalloc
+@jit_inline
 def ggx_d(alpha, h):
     """GGX normal distribution D(h) per unit solid angle of h (0 below the surface)."""
     if h[2] <= 0.0:
@@ -62,7 +65,7 @@ def ggx_d(alpha, h):
     return 1.0 / (math.pi * a2 * s * s)
 
 
-@jit_noalloc
+@jit_inline
 def ggx_g1(alpha, v, h):
     """Separable Smith shadowing G1(v) for GGX; 0 when v sees the back of the facet h."""
     if (v[0] * h[0] + v[1] * h[1] + v[2] * h[2]) * v[2] <= 0.0:
@@ -71,7 +74,7 @@ def ggx_g1(alpha, v, h):
     return 2.0 / (1.0 + math.sqrt(1.0 + alpha * alpha * tan2))
 
 
-@jit_noalloc
+@jit_inline
 def ggx_sample_visible_normal(alpha, wi, u1, u2):
     """A microfacet normal drawn from D_wi(h) = G1(wi) max(0, wi.h) D(h) / cos(theta_i)."""
     vh = vec.normalize((alpha * wi[0], alpha * wi[1], wi[2]))
@@ -93,7 +96,7 @@ def ggx_sample_visible_normal(alpha, wi, u1, u2):
     return vec.normalize((alpha * nh[0], alpha * nh[1], max(0.0, nh[2])))
 
 
-@jit_noalloc
+@jit_inline
 def reflect(w, h):
     """Mirror image of ``w`` about the unit normal ``h``."""
     c = 2.0 * vec.dot(w, h)
@@ -103,7 +106,7 @@ def reflect(w, h):
 # --- leaf BSDFs, directions already on the front side ---------------------------------
 
 
-@jit_noalloc
+@jit_inline
 def _leaf_eval(mats, m, wi, wo):
     wi, wo = _front(mats, m, wi, wo)
     if wi[2] <= 0.0 or wo[2] <= 0.0:
@@ -119,7 +122,7 @@ def _leaf_eval(mats, m, wi, wo):
     return _BLACK  # CONDUCTOR: delta lobe only
 
 
-@jit_noalloc
+@jit_inline
 def _leaf_pdf(mats, m, wi, wo):
     wi, wo = _front(mats, m, wi, wo)
     if wi[2] <= 0.0 or wo[2] <= 0.0:
@@ -135,7 +138,7 @@ def _leaf_pdf(mats, m, wi, wo):
     return 0.0
 
 
-@jit_noalloc
+@jit_inline
 def _leaf_eval_pdf(mats, m, wi, wo):
     """``(f, pdf_w)`` of leaf ``m`` at once (the half vector and D shared)."""
     wi, wo = _front(mats, m, wi, wo)
@@ -153,7 +156,7 @@ def _leaf_eval_pdf(mats, m, wi, wo):
     return _BLACK, 0.0
 
 
-@jit_noalloc
+@jit_inline
 def _leaf_sample(mats, m, wi, u1, u2):
     """:func:`bsdf_sample` of a leaf: the weight in closed form, without evaluating f.
 
@@ -178,7 +181,7 @@ def _leaf_sample(mats, m, wi, u1, u2):
     return wo, vec.scale(reflectance, ggx_g1(alpha, wo_f, h)), pdf_w, False
 
 
-@jit_noalloc
+@jit_inline
 def _leaf_sample_direction(mats, m, wi, u1, u2):
     """A direction from leaf ``m``'s own sampler (front-side frame): ``(wo, ok)``."""
     flip = twosided_of(mats, m) and wi[2] < 0.0
@@ -201,7 +204,7 @@ def _leaf_sample_direction(mats, m, wi, u1, u2):
     return wo, True
 
 
-@jit_noalloc
+@jit_inline
 def cosine_hemisphere(u1, u2):
     """Cosine-weighted direction on the +z hemisphere (concentric disk mapping)."""
     a = 2.0 * u1 - 1.0
