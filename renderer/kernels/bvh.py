@@ -288,75 +288,96 @@ _V4 = simd.vector_type(4)
 _V8 = simd.vector_type(MAX_LEAF_SIZE)
 
 
+def vector_slab_entry(builder, lower, upper, origin, inv_d, t_min, t_max):
+    """The slab test of boxes against rays, lane by lane: entry distance, inf where the ray misses.
+
+    ``lower`` / ``upper`` are the box corners and ``origin`` / ``inv_d`` the rays' origins and
+    inverse directions, three LLVM vectors each (x, y, z); ``t_min`` and ``t_max`` vectors bound
+    the ray. Branch-free, all three slabs before one comparison: with incoherent rays an early
+    exit per axis is a branch the processor mispredicts. (Shared with the packets.)
+    """
+    near, far = [], []
+    for axis in range(3):
+        ta = builder.fmul(builder.fsub(lower[axis], origin[axis]), inv_d[axis])
+        tb = builder.fmul(builder.fsub(upper[axis], origin[axis]), inv_d[axis])
+        near.append(simd.vmin(builder, ta, tb))
+        far.append(simd.vmax(builder, ta, tb))
+    t0 = simd.vmax(builder, simd.vmax(builder, t_min, near[0]), simd.vmax(builder, near[1], near[2]))
+    t1 = simd.vmin(builder, simd.vmin(builder, t_max, far[0]), simd.vmin(builder, far[1], far[2]))
+    return builder.select(builder.fcmp_ordered("<=", t0, t1), t0, simd.constant(t0.type, np.inf))
+
+
+def vector_moller_trumbore(builder, v0, e1, e2, o, d, t_min, t_max):
+    """:func:`_hit_triangle`'s arithmetic lane by lane: ``(hit, t, b1, b2)`` as LLVM vectors.
+
+    Each argument but the bounds is three vectors (x, y, z); a lane hits when det != 0, b1, b2
+    and b1 + b2 lie in [0, 1] and t_min < t < t_max (a NaN fails every test). (Shared with the
+    packets.)
+    """
+    mul, sub, add = builder.fmul, builder.fsub, builder.fadd
+
+    def dot(a, b):
+        return add(add(mul(a[0], b[0]), mul(a[1], b[1])), mul(a[2], b[2]))
+
+    p = (sub(mul(d[1], e2[2]), mul(d[2], e2[1])), sub(mul(d[2], e2[0]), mul(d[0], e2[2])),
+         sub(mul(d[0], e2[1]), mul(d[1], e2[0])))
+    det = dot(e1, p)
+    one, zero = simd.constant(det.type, 1.0), simd.constant(det.type, 0.0)
+    inv_det = builder.fdiv(one, det)
+    s_ = (sub(o[0], v0[0]), sub(o[1], v0[1]), sub(o[2], v0[2]))
+    b1 = mul(dot(s_, p), inv_det)
+    q = (sub(mul(s_[1], e1[2]), mul(s_[2], e1[1])), sub(mul(s_[2], e1[0]), mul(s_[0], e1[2])),
+         sub(mul(s_[0], e1[1]), mul(s_[1], e1[0])))
+    b2 = mul(dot(d, q), inv_det)
+    t = mul(dot(e2, q), inv_det)
+    test = builder.fcmp_ordered
+    hit = builder.and_(test("!=", det, zero), test(">=", b1, zero))
+    for condition in (test("<=", b1, one), test(">=", b2, zero), test("<=", add(b1, b2), one),
+                      test(">", t, t_min), test("<", t, t_max)):
+        hit = builder.and_(hit, condition)
+    return hit, t, b1, b2
+
+
 @intrinsic
 def _child_entries(typingctx, box, o, inv_d, t_min, t_max):
     """Entry distances of the ray into the four child boxes of a wide node, inf where it misses.
 
-    One slab test per box, the four boxes as the lanes of one ``<4 x double>`` computation
-    (the vector image of ``max(t_min, near slabs) <= min(t_max, far slabs)``). The test is
-    branch-free, all three slabs before one comparison: with incoherent rays an early exit
-    per axis is a branch the processor mispredicts.
+    The four boxes as the lanes of one ``<4 x double>`` :func:`vector_slab_entry`.
     """
     signature = types.UniTuple(types.float64, 4)(box, o, inv_d, t_min, t_max)
 
     def codegen(context, builder, sig, args):
         box_data = simd.array_data(context, builder, sig.args[0], args[0])
-        near, far = [], []
-        for axis in range(3):
-            origin = simd.splat(builder, builder.extract_value(args[1], axis), _V4)
-            inv = simd.splat(builder, builder.extract_value(args[2], axis), _V4)
-            ta = builder.fmul(builder.fsub(simd.load(builder, box_data, 4 * axis, _V4), origin), inv)
-            tb = builder.fmul(builder.fsub(simd.load(builder, box_data, 12 + 4 * axis, _V4), origin), inv)
-            near.append(simd.vmin(builder, ta, tb))
-            far.append(simd.vmax(builder, ta, tb))
-        lo, hi = simd.splat(builder, args[3], _V4), simd.splat(builder, args[4], _V4)
-        t0 = simd.vmax(builder, simd.vmax(builder, lo, near[0]), simd.vmax(builder, near[1], near[2]))
-        t1 = simd.vmin(builder, simd.vmin(builder, hi, far[0]), simd.vmin(builder, far[1], far[2]))
-        entry = builder.select(builder.fcmp_ordered("<=", t0, t1), t0, simd.constant(_V4, np.inf))
+        lower = [simd.load(builder, box_data, 4 * axis, _V4) for axis in range(3)]
+        upper = [simd.load(builder, box_data, 12 + 4 * axis, _V4) for axis in range(3)]
+        origin = [simd.splat(builder, builder.extract_value(args[1], axis), _V4) for axis in range(3)]
+        inv_d = [simd.splat(builder, builder.extract_value(args[2], axis), _V4) for axis in range(3)]
+        entry = vector_slab_entry(builder, lower, upper, origin, inv_d, simd.splat(builder, args[3], _V4),
+                                  simd.splat(builder, args[4], _V4))
         return context.make_tuple(builder, sig.return_type, simd.lanes_of(builder, entry))
 
     return signature, codegen
 
 
 def _leaf_test(builder, data, stride, first, count, o, d, t_min, t_max):
-    """Moller-Trumbore of a leaf's (up to eight) triangles against one ray, as ``<8 x double>``.
+    """:func:`vector_moller_trumbore` of a leaf's (up to eight) triangles against one ray, as ``<8 x double>``.
 
-    The arithmetic of :func:`_hit_triangle` lane by lane; returns the hit mask and t, b1, b2.
-    Lanes at or past ``count`` belong to the next leaf (or the zero padding) and are masked.
+    Returns the hit mask and t, b1, b2. Lanes at or past ``count`` belong to the next leaf (or
+    the zero padding) and are masked.
     """
-    mul, sub, add = builder.fmul, builder.fsub, builder.fadd
-
     def field(k):
         offset = builder.add(builder.mul(ir.Constant(simd.I64, k), stride), first)
         return simd.load(builder, data, offset, _V8)
 
-    def dot(ax, ay, az, bx, by, bz):
-        return add(add(mul(ax, bx), mul(ay, by)), mul(az, bz))
-
-    v0x, v0y, v0z, e1x, e1y, e1z, e2x, e2y, e2z = (field(k) for k in range(9))
-    ox, oy, oz = (simd.splat(builder, builder.extract_value(o, k), _V8) for k in range(3))
-    dx, dy, dz = (simd.splat(builder, builder.extract_value(d, k), _V8) for k in range(3))
-    px = sub(mul(dy, e2z), mul(dz, e2y))
-    py = sub(mul(dz, e2x), mul(dx, e2z))
-    pz = sub(mul(dx, e2y), mul(dy, e2x))
-    det = dot(e1x, e1y, e1z, px, py, pz)
-    one, zero = simd.constant(_V8, 1.0), simd.constant(_V8, 0.0)
-    inv_det = builder.fdiv(one, det)
-    sx, sy, sz = sub(ox, v0x), sub(oy, v0y), sub(oz, v0z)
-    b1 = mul(dot(sx, sy, sz, px, py, pz), inv_det)
-    qx = sub(mul(sy, e1z), mul(sz, e1y))
-    qy = sub(mul(sz, e1x), mul(sx, e1z))
-    qz = sub(mul(sx, e1y), mul(sy, e1x))
-    b2 = mul(dot(dx, dy, dz, qx, qy, qz), inv_det)
-    t = mul(dot(e2x, e2y, e2z, qx, qy, qz), inv_det)
-    test = builder.fcmp_ordered
-    lane_index = ir.Constant(simd.vector_type(MAX_LEAF_SIZE, simd.I64), list(range(MAX_LEAF_SIZE)))
-    hit = builder.icmp_signed("<", lane_index, simd.splat(builder, count, simd.vector_type(MAX_LEAF_SIZE, simd.I64)))
-    for condition in (test("!=", det, zero), test(">=", b1, zero), test("<=", b1, one), test(">=", b2, zero),
-                      test("<=", add(b1, b2), one), test(">", t, simd.splat(builder, t_min, _V8)),
-                      test("<", t, simd.splat(builder, t_max, _V8))):
-        hit = builder.and_(hit, condition)
-    return hit, t, b1, b2
+    rows = [field(k) for k in range(9)]
+    ray_o = [simd.splat(builder, builder.extract_value(o, k), _V8) for k in range(3)]
+    ray_d = [simd.splat(builder, builder.extract_value(d, k), _V8) for k in range(3)]
+    hit, t, b1, b2 = vector_moller_trumbore(builder, rows[0:3], rows[3:6], rows[6:9], ray_o, ray_d,
+                                            simd.splat(builder, t_min, _V8), simd.splat(builder, t_max, _V8))
+    lane_type = simd.vector_type(MAX_LEAF_SIZE, simd.I64)
+    lane_index = ir.Constant(lane_type, list(range(MAX_LEAF_SIZE)))
+    in_leaf = builder.icmp_signed("<", lane_index, simd.splat(builder, count, lane_type))
+    return builder.and_(hit, in_leaf), t, b1, b2
 
 
 def _leaf_arguments(context, builder, sig, args):

@@ -35,7 +35,7 @@ import numpy as np
 from numba import types
 from numba.extending import intrinsic
 
-from .bvh import _leaf_range, _push_if, _push_nearest_first
+from .bvh import _leaf_range, _push_if, _push_nearest_first, vector_moller_trumbore, vector_slab_entry
 from .jit import jit, jit_inline, jit_noalloc
 from . import simd
 
@@ -103,22 +103,15 @@ def _nearest_entries(typingctx, box, ray, best_t):
         def scalar(data, index):
             return builder.load(builder.gep(data, [simd.I64(index)]))
 
-        corners = [simd.load(builder, box_data, 4 * k, _V4) for k in range(6)]
+        lower = [simd.load(builder, box_data, 4 * axis, _V4) for axis in range(3)]
+        upper = [simd.load(builder, box_data, 12 + 4 * axis, _V4) for axis in range(3)]
         zero = simd.constant(_V4, 0.0)
         nearest = None
         for lane in range(LANES):
-            near, far = [], []
-            for axis in range(3):
-                origin = simd.splat(builder, scalar(ray_data, 4 * axis + lane), _V4)
-                inv_d = simd.splat(builder, scalar(ray_data, _RAY_INV_D + 4 * axis + lane), _V4)
-                ta = builder.fmul(builder.fsub(corners[axis], origin), inv_d)
-                tb = builder.fmul(builder.fsub(corners[3 + axis], origin), inv_d)
-                near.append(simd.vmin(builder, ta, tb))
-                far.append(simd.vmax(builder, ta, tb))
+            origin = [simd.splat(builder, scalar(ray_data, 4 * axis + lane), _V4) for axis in range(3)]
+            inv_d = [simd.splat(builder, scalar(ray_data, _RAY_INV_D + 4 * axis + lane), _V4) for axis in range(3)]
             far_limit = simd.splat(builder, scalar(best_t_data, lane), _V4)
-            t0 = simd.vmax(builder, simd.vmax(builder, zero, near[0]), simd.vmax(builder, near[1], near[2]))
-            t1 = simd.vmin(builder, simd.vmin(builder, far_limit, far[0]), simd.vmin(builder, far[1], far[2]))
-            entry = builder.select(builder.fcmp_ordered("<=", t0, t1), t0, simd.constant(_V4, np.inf))
+            entry = vector_slab_entry(builder, lower, upper, origin, inv_d, zero, far_limit)
             nearest = entry if nearest is None else simd.vmin(builder, nearest, entry)
         return context.make_tuple(builder, sig.return_type, simd.lanes_of(builder, nearest))
 
@@ -129,8 +122,8 @@ def _nearest_entries(typingctx, box, ray, best_t):
 def _hit_triangle(typingctx, tri, slot, ray, best_t, best_j, best_b1, best_b2):
     """Moller-Trumbore of one triangle row against every lane; keeps the nearer hits.
 
-    The arithmetic of ``bvh._hit_triangle``; a lane's hit counts when det != 0, b1, b2 and
-    b1 + b2 lie in [0, 1] and 0 < t < best_t (a NaN fails every test, as in the scalar code).
+    :func:`renderer.kernels.bvh.vector_moller_trumbore` on (0, best_t), the triangle in every
+    lane and one ray per lane.
     """
     signature = types.void(tri, slot, ray, best_t, best_j, best_b1, best_b2)
 
@@ -139,35 +132,12 @@ def _hit_triangle(typingctx, tri, slot, ray, best_t, best_j, best_b1, best_b2):
         ray_data = simd.array_data(context, builder, sig.args[2], args[2])
         best_t_data, best_j_data, b1_data, b2_data = (
             simd.array_data(context, builder, sig.args[i], args[i]) for i in (3, 4, 5, 6))
-        v0x, v0y, v0z, e1x, e1y, e1z, e2x, e2y, e2z = (
-            simd.splat(builder, builder.load(builder.gep(tri_data, [simd.I64(i)])), _V4) for i in range(9))
-        ox, oy, oz = (simd.load(builder, ray_data, 4 * axis, _V4) for axis in range(3))
-        dx, dy, dz = (simd.load(builder, ray_data, _RAY_D + 4 * axis, _V4) for axis in range(3))
-        mul, sub, add = builder.fmul, builder.fsub, builder.fadd
-
-        def dot(ax, ay, az, bx, by, bz):
-            return add(add(mul(ax, bx), mul(ay, by)), mul(az, bz))
-
-        px = sub(mul(dy, e2z), mul(dz, e2y))
-        py = sub(mul(dz, e2x), mul(dx, e2z))
-        pz = sub(mul(dx, e2y), mul(dy, e2x))
-        det = dot(e1x, e1y, e1z, px, py, pz)
-        one = simd.constant(_V4, 1.0)
-        zero = simd.constant(_V4, 0.0)
-        inv_det = builder.fdiv(one, det)
-        sx, sy, sz = sub(ox, v0x), sub(oy, v0y), sub(oz, v0z)
-        b1 = mul(dot(sx, sy, sz, px, py, pz), inv_det)
-        qx = sub(mul(sy, e1z), mul(sz, e1y))
-        qy = sub(mul(sz, e1x), mul(sx, e1z))
-        qz = sub(mul(sx, e1y), mul(sy, e1x))
-        b2 = mul(dot(dx, dy, dz, qx, qy, qz), inv_det)
-        t = mul(dot(e2x, e2y, e2z, qx, qy, qz), inv_det)
+        rows = [simd.splat(builder, builder.load(builder.gep(tri_data, [simd.I64(i)])), _V4) for i in range(9)]
+        o = [simd.load(builder, ray_data, 4 * axis, _V4) for axis in range(3)]
+        d = [simd.load(builder, ray_data, _RAY_D + 4 * axis, _V4) for axis in range(3)]
         best_t = simd.load(builder, best_t_data, 0, _V4)
-        test = builder.fcmp_ordered
-        hit = builder.and_(test("!=", det, zero), test(">=", b1, zero))
-        for condition in (test("<=", b1, one), test(">=", b2, zero), test("<=", add(b1, b2), one),
-                          test(">", t, zero), test("<", t, best_t)):
-            hit = builder.and_(hit, condition)
+        hit, t, b1, b2 = vector_moller_trumbore(builder, rows[0:3], rows[3:6], rows[6:9], o, d,
+                                                simd.constant(_V4, 0.0), best_t)
         simd.store(builder, builder.select(hit, t, best_t), best_t_data, 0, _V4)
         slots = simd.splat(builder, args[1], _VI4)
         simd.store(builder, builder.select(hit, slots, simd.load(builder, best_j_data, 0, _VI4)), best_j_data, 0, _VI4)
