@@ -55,9 +55,9 @@ from misseries.allocation.pixels import PixelVarianceModel, solve_pixels
 from renderer.adapters.raybundle import seed_weights
 from renderer.bdpt import HEURISTICS
 from renderer.compare import RELMSE_EPSILON
+from renderer.kernels import materials
 from renderer.kernels.combined import (DIRECT, EMISSION, KINDS, PREFIX_KINDS, SEED, SMOOTH, SPECULAR,
                                        combined_pass)
-from renderer.kernels import materials
 from renderer.kernels.data import KernelScene
 from renderer.kernels.rng import mix64
 from renderer.raybundle import DEFAULT_CHAINS, DEFAULT_EYE_SPP, DEFAULT_FIRST_SHOT_EYE, BatchMeans, RayBundleIteration

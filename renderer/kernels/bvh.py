@@ -409,8 +409,7 @@ def _leaf_nearest(typingctx, tri_lanes, first, count, o, d, t_min, t_max):
         lane = simd.first_set_lane(builder, at_nearest)
         found = builder.icmp_signed("<", lane, ir.Constant(simd.I64, MAX_LEAF_SIZE))
         safe_lane = builder.select(found, lane, ir.Constant(simd.I64, 0))
-        values = [builder.select(found, lane, ir.Constant(simd.I64, -1)),
-                  builder.select(found, nearest, ir.Constant(simd.F64, np.inf)),
+        values = [builder.select(found, lane, ir.Constant(simd.I64, -1)), nearest,  # nearest is inf when none is hit
                   builder.extract_element(b1, safe_lane), builder.extract_element(b2, safe_lane)]
         return context.make_tuple(builder, sig.return_type, values)
 

@@ -19,8 +19,11 @@ allocates must use ``jit`` (numba refuses ``np.empty`` without NRT at compile ti
 kernels passes every array of a tuple argument as its full descriptor (pointer, shape,
 strides, ...): a call taking the whole scene copies about 180 machine words, about
 50 ns, which is more than the work of a light sample. Kernels that take the scene and
-run at every path vertex, and the small steps of the BVH traversal, are inlined; the
-price is compile time at each caller, so the decorator stays on a few hot kernels.
+run at every path vertex, the small steps of the BVH traversal and the BSDFs' leaf lobes
+(into the BSDF functions that dispatch to them) are inlined; the price is compile time at
+each caller, so the decorator stays on a few hot kernels. LLVM inlines a small kernel by
+itself when its arguments are few arrays: that is why the kernels read materials from one
+table (:mod:`renderer.kernels.materials`) instead of six arrays.
 
 All four compile one version per argument type, not one per constant argument
 (:class:`misseries.kernels.jit.TypeDispatcher`).
