@@ -8,11 +8,16 @@ holds up to four binary subtrees, as in Embree's BVH4): a ray then visits about 
 many nodes, and the four box tests of a node are independent work the processor overlaps
 instead of one long chain of dependent loads and comparisons per binary node.
 
-Layout. A wide node is one row of ``nodes`` [N, 24]: the boxes of its four children as
-``min x, min y, min z, max x, max y, max z``, four lanes each, and one row of ``children``
-[N, 4] with a reference per lane: a node index (>= 0), or for a leaf ``~(first << 4 |
-count)`` with ``first`` the first of its ``count`` triangles in BVH order. Unused lanes
-have the box [+inf, +inf], which no ray enters. Triangles are re-stored in BVH order as
+Layout. A wide node is one 128-byte row of ``nodes`` [N, 32] float32, rows aligned to cache
+lines: the boxes of its four children as ``min x, min y, min z, max x, max y, max z``, four
+lanes each (words 0-23), then a reference per lane as int32 bits (words 24-27, read through
+``children``, the same memory as int32): a node index (>= 0), or for a leaf ``~(first << 4 |
+count)`` with ``first`` the first of its ``count`` triangles in BVH order. The boxes are
+the float64 boxes rounded outward to float32, so they still contain their triangles and a
+ray misses no hit; a traversal widens them to double and tests them in double. Half the
+bytes of float64 boxes, and the references in the same two cache lines: on a million
+triangles, whose nodes do not stay in the cache, the path tracer became 1.1x faster.
+Unused lanes have the box [+inf, +inf], which no ray enters. Triangles are re-stored in BVH order as
 rows ``(v0, e1 = v1 - v0, e2 = v2 - v0)`` of ``tri_vertex`` for the Moller-Trumbore test,
 and ``tri_index`` maps back to the mesh's triangle index; ``tri_lanes`` holds the same
 numbers transposed (nine rows of one coordinate each, zero-padded by ``MAX_LEAF_SIZE``), so
@@ -47,18 +52,22 @@ from . import simd
 from .jit import jit, jit_inline, jit_noalloc
 
 N_BINS = 16
-MAX_LEAF_SIZE = 8  # below 2**_COUNT_BITS
+MAX_LEAF_SIZE = 8  # below 2**COUNT_BITS
 STACK_SIZE = 256
-_COUNT_BITS = 4  # a leaf reference holds its triangle count in the low bits
-_COUNT_MASK = (1 << _COUNT_BITS) - 1
+COUNT_BITS = 4  # a leaf reference holds its triangle count in the low bits
+_COUNT_MASK = (1 << COUNT_BITS) - 1
+NODE_ROW = 32  # float32 words per wide node: 24 box coordinates, 4 references, 4 unused (128 bytes)
+NODE_REFS = 24  # word of the first child reference in a node row
+_MAX_TRIANGLES = 1 << (31 - COUNT_BITS)
 _C_TRAVERSAL = 1.0  # cost of one node visit, in units of a triangle test
 
 
 class BVH(NamedTuple):
     """Four-wide BVH (see the module docstring for the layout)."""
 
-    nodes: np.ndarray  # [N, 24] float64 child boxes: min x, y, z then max x, y, z, four lanes each
-    children: np.ndarray  # [N, 4] int64 child references: node index (>= 0) or ~(first << 4 | count)
+    nodes: np.ndarray  # [N, 32] float32 rows: child boxes (min x, y, z then max x, y, z, four lanes each), refs
+    children: np.ndarray  # [N, 32] int32 view of nodes: words 24-27 are the child references, node index
+    #                       (>= 0) or ~(first << 4 | count)
     tri_vertex: np.ndarray  # [T, 9] float64 in BVH order: v0 (0-2), e1 = v1 - v0 (3-5), e2 = v2 - v0 (6-8)
     tri_index: np.ndarray  # [T] int32 mesh triangle index of BVH slot i
     tri_lanes: np.ndarray  # [9, T + MAX_LEAF_SIZE] float64: tri_vertex transposed, zero-padded (vector leaf tests)
@@ -74,11 +83,31 @@ def build_bvh(positions: np.ndarray, triangles: np.ndarray) -> BVH:
         raise ValueError(f"triangles: expected a non-empty array of shape [T, 3], got {triangles.shape}")
     if triangles.min() < 0 or triangles.max() >= len(positions):
         raise ValueError("triangles: vertex index out of range of positions")
+    if len(triangles) >= _MAX_TRIANGLES:
+        raise ValueError(f"triangles: at most {_MAX_TRIANGLES - 1} triangles fit the BVH's int32 leaf references, "
+                         f"got {len(triangles)}")
     node_min, node_max, node_child, node_count, tri_vertex, order = _build(positions, triangles)
-    nodes, children = _collapse(node_min, node_max, node_child, node_count)
+    boxes, refs = _collapse(node_min, node_max, node_child, node_count)
+    nodes = _node_rows(boxes, refs)
     tri_lanes = np.zeros((9, len(tri_vertex) + MAX_LEAF_SIZE))
     tri_lanes[:, : len(tri_vertex)] = tri_vertex.T
-    return BVH(nodes, children, tri_vertex, order, tri_lanes)
+    return BVH(nodes, nodes.view(np.int32), tri_vertex, order, tri_lanes)
+
+
+def _node_rows(boxes, refs):
+    """``nodes`` of the BVH: each box rounded outward to float32, the references as int32 bits."""
+    n = len(boxes)
+    buffer = np.zeros(n * NODE_ROW + 16, dtype=np.float32)
+    start = (-buffer.ctypes.data % 64) // 4  # rows on cache-line boundaries
+    rows = buffer[start:start + n * NODE_ROW].reshape(n, NODE_ROW)
+    lower, upper = boxes[:, :12].astype(np.float32), boxes[:, 12:].astype(np.float32)
+    down = lower > boxes[:, :12]
+    lower[down] = np.nextafter(lower[down], np.float32(-np.inf))
+    up = upper < boxes[:, 12:]
+    upper[up] = np.nextafter(upper[up], np.float32(np.inf))
+    rows[:, :12], rows[:, 12:24] = lower, upper
+    rows.view(np.int32)[:, NODE_REFS:NODE_REFS + 4] = refs
+    return rows
 
 
 @jit
@@ -263,7 +292,7 @@ def _collapse(node_min, node_max, node_child, node_count):
                 nodes[wide, 4 * k + lane] = node_min[c, k]
                 nodes[wide, 12 + 4 * k + lane] = node_max[c, k]
             if node_count[c] > 0:
-                children[wide, lane] = ~((np.int64(node_child[c]) << _COUNT_BITS) | node_count[c])
+                children[wide, lane] = ~((np.int64(node_child[c]) << COUNT_BITS) | node_count[c])
             else:
                 children[wide, lane] = n_wide
                 top += 1
@@ -348,8 +377,8 @@ def _child_entries(typingctx, box, o, inv_d, t_min, t_max):
 
     def codegen(context, builder, sig, args):
         box_data = simd.array_data(context, builder, sig.args[0], args[0])
-        lower = [simd.load(builder, box_data, 4 * axis, _V4) for axis in range(3)]
-        upper = [simd.load(builder, box_data, 12 + 4 * axis, _V4) for axis in range(3)]
+        lower = [simd.load_widened(builder, box_data, 4 * axis, 4) for axis in range(3)]
+        upper = [simd.load_widened(builder, box_data, 12 + 4 * axis, 4) for axis in range(3)]
         origin = [simd.splat(builder, builder.extract_value(args[1], axis), _V4) for axis in range(3)]
         inv_d = [simd.splat(builder, builder.extract_value(args[2], axis), _V4) for axis in range(3)]
         entry = vector_slab_entry(builder, lower, upper, origin, inv_d, simd.splat(builder, args[3], _V4),
@@ -465,10 +494,16 @@ def _inverse(d):
 
 
 @jit_inline
+def child_refs(children, ref):
+    """The four child references of wide node ``ref`` (int32)."""
+    return children[ref, NODE_REFS:NODE_REFS + 4]
+
+
+@jit_inline
 def _leaf_range(ref):
     """First BVH slot and triangle count of the leaf reference ``ref`` (< 0)."""
     code = ~ref
-    return code >> _COUNT_BITS, code & _COUNT_MASK
+    return code >> COUNT_BITS, code & _COUNT_MASK
 
 
 @jit_inline
@@ -531,7 +566,7 @@ def closest_hit(bvh, o, d, t_min, t_max, stack):
     top = 0  # number of (reference, distance) pairs on the stack
     while True:
         if ref >= 0:
-            refs = children[ref]
+            refs = child_refs(children, ref)
             t0, t1, t2, t3 = _child_entries(nodes[ref], o, inv_d, t_min, best_t)
             top, t0, r0 = _push_nearest_first(stack, top, t0, refs[0], t1, refs[1], t2, refs[2], t3, refs[3])
             if t0 != np.inf:
@@ -563,7 +598,7 @@ def any_hit(bvh, o, d, t_min, t_max, stack):
     ref, top = 0, 0
     while True:
         if ref >= 0:
-            top = _push_entered(stack, top, nodes[ref], children[ref], o, inv_d, t_min, t_max)
+            top = _push_entered(stack, top, nodes[ref], child_refs(children, ref), o, inv_d, t_min, t_max)
         else:
             first, count = _leaf_range(ref)
             if _leaf_blocked(tri_lanes, first, count, o, d, t_min, t_max):
@@ -589,7 +624,7 @@ def all_hits(bvh, o, d, t_min, t_max, stack, out_t, out_tri, out_b1, out_b2):
     ref, top = 0, 0
     while True:
         if ref >= 0:
-            top = _push_entered(stack, top, nodes[ref], children[ref], o, inv_d, t_min, t_max)
+            top = _push_entered(stack, top, nodes[ref], child_refs(children, ref), o, inv_d, t_min, t_max)
         else:
             first, count = _leaf_range(ref)
             for j in range(first, first + count):

@@ -15,6 +15,11 @@ triangles at the same distance up to rounding (the traversal orders differ: 5 of
 rays in the room scene, where boxes touch, met another triangle one unit in the last place
 nearer or farther).
 
+In a tree of more than ``PREFETCH_MIN_NODES`` nodes, which does not stay in the cache, a
+node visit first asks the cache for the rows of all four children (:func:`_prefetch_children`):
+the path tracer on a million triangles became 1.3x faster (node rows and triangles there are
+about 100 MB). Smaller trees are left alone: in the shipped scenes the prefetches cost 1-3%.
+
 On the shipped scenes a lane takes part in 40-80 % of the node visits of its packet and
 in 15-40 % of its triangle tests; the cheaper arithmetic still makes a packet of four
 path-tracer rays 1.5x (room) to 2x (Cornell boxes) faster than four single rays.
@@ -33,13 +38,16 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
-from .bvh import _leaf_range, _push_if, _push_nearest_first, vector_moller_trumbore, vector_slab_entry
+from .bvh import (COUNT_BITS, NODE_REFS, NODE_ROW, _leaf_range, _push_if, _push_nearest_first, child_refs,
+                  vector_moller_trumbore, vector_slab_entry)
 from .jit import jit, jit_inline, jit_noalloc
 from . import simd
 
 LANES = 4
+PREFETCH_MIN_NODES = 8192  # 1 MiB of node rows; smaller trees stay in the cache
 _RAY_D = 12  # offsets of the direction and inverse-direction blocks in Packet.ray
 _RAY_INV_D = 24
 _V4 = simd.vector_type(LANES)
@@ -103,8 +111,8 @@ def _nearest_entries(typingctx, box, ray, best_t):
         def scalar(data, index):
             return builder.load(builder.gep(data, [simd.I64(index)]))
 
-        lower = [simd.load(builder, box_data, 4 * axis, _V4) for axis in range(3)]
-        upper = [simd.load(builder, box_data, 12 + 4 * axis, _V4) for axis in range(3)]
+        lower = [simd.load_widened(builder, box_data, 4 * axis, 4) for axis in range(3)]
+        upper = [simd.load_widened(builder, box_data, 12 + 4 * axis, 4) for axis in range(3)]
         zero = simd.constant(_V4, 0.0)
         nearest = None
         for lane in range(LANES):
@@ -148,6 +156,35 @@ def _hit_triangle(typingctx, tri, slot, ray, best_t, best_j, best_b1, best_b2):
     return signature, codegen
 
 
+@intrinsic
+def _prefetch_children(typingctx, nodes, tris, ref):
+    """Ask the cache for what each child of wide node ``ref`` will need: a node's row, a leaf's first triangle.
+
+    The references are known before the box tests, so the loads start one node visit
+    earlier than the traversal's own; two lines each (a node row is two, a triangle row of
+    72 bytes may cross one). Children the rays do not enter cost only the memory traffic.
+    """
+    signature = types.void(nodes, tris, ref)
+
+    def codegen(context, builder, sig, args):
+        node_data = simd.array_data(context, builder, sig.args[0], args[0])
+        tri_data = simd.array_data(context, builder, sig.args[1], args[1])
+        row = builder.mul(builder.sext(args[2], simd.I64) if args[2].type.width < 64 else args[2], simd.I64(NODE_ROW))
+        refs_at = cgutils.gep(builder, node_data, builder.add(row, simd.I64(NODE_REFS)))
+        refs = builder.bitcast(refs_at, simd.I32.as_pointer())
+        for lane in range(4):
+            child = builder.sext(builder.load(cgutils.gep(builder, refs, lane)), simd.I64)
+            node_row = simd.byte_pointer(builder, node_data, builder.mul(child, simd.I64(NODE_ROW)))
+            first = builder.ashr(builder.not_(child), simd.I64(COUNT_BITS))
+            triangle = simd.byte_pointer(builder, tri_data, builder.mul(first, simd.I64(9)))
+            target = builder.select(builder.icmp_signed(">=", child, simd.I64(0)), node_row, triangle)
+            simd.prefetch(builder, target, 0)
+            simd.prefetch(builder, target, 64)
+        return context.get_dummy_value()
+
+    return signature, codegen
+
+
 @jit_inline
 def _start_traversal(packet):
     """Before a traversal: the lanes' inverse directions, and no hit yet."""
@@ -169,10 +206,13 @@ def packet_closest_hit(bvh, packet, stack):
     nodes, children, tris = bvh.nodes, bvh.children, bvh.tri_vertex
     ray, best_t, best_j, best_b1, best_b2 = packet.ray, packet.best_t, packet.best_j, packet.best_b1, packet.best_b2
     _start_traversal(packet)
+    prefetch = nodes.shape[0] > PREFETCH_MIN_NODES
     ref, top = 0, 0
     while True:
         if ref >= 0:
-            refs = children[ref]
+            if prefetch:
+                _prefetch_children(nodes, tris, ref)
+            refs = child_refs(children, ref)
             t0, t1, t2, t3 = _nearest_entries(nodes[ref], ray, best_t)
             top, t0, r0 = _push_nearest_first(stack, top, t0, refs[0], t1, refs[1], t2, refs[2], t3, refs[3])
             if t0 != np.inf:
@@ -207,10 +247,13 @@ def packet_any_hit(bvh, packet, stack):
     nodes, children, tris = bvh.nodes, bvh.children, bvh.tri_vertex
     ray, best_t, best_j, best_b1, best_b2 = packet.ray, packet.best_t, packet.best_j, packet.best_b1, packet.best_b2
     _start_traversal(packet)
+    prefetch = nodes.shape[0] > PREFETCH_MIN_NODES
     ref, top = 0, 0
     while True:
         if ref >= 0:
-            refs = children[ref]
+            if prefetch:
+                _prefetch_children(nodes, tris, ref)
+            refs = child_refs(children, ref)
             t0, t1, t2, t3 = _nearest_entries(nodes[ref], ray, best_t)
             top = _push_if(stack, top, refs[3], t3)
             top = _push_if(stack, top, refs[2], t2)

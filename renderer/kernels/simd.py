@@ -15,6 +15,7 @@ from llvmlite import ir
 from numba.core import cgutils
 
 F64 = ir.DoubleType()
+F32 = ir.FloatType()
 I64 = ir.IntType(64)
 I32 = ir.IntType(32)
 
@@ -33,6 +34,12 @@ def load(builder, data, offset, vtype):
     """``vtype.count`` consecutive elements from ``data + offset`` (any alignment of a double)."""
     pointer = builder.bitcast(cgutils.gep(builder, data, offset), vtype.as_pointer())
     return builder.load(pointer, align=8)
+
+
+def load_widened(builder, data, offset, lanes):
+    """``lanes`` consecutive float32 elements from ``data + offset``, converted to ``<lanes x double>`` (exactly)."""
+    pointer = builder.bitcast(cgutils.gep(builder, data, offset), vector_type(lanes, F32).as_pointer())
+    return builder.fpext(builder.load(pointer, align=4), vector_type(lanes))
 
 
 def store(builder, value, data, offset, vtype):
@@ -89,3 +96,17 @@ def horizontal_min(builder, vector):
         vector = vmin(builder, low, high)
         count = half
     return builder.extract_element(vector, ir.Constant(I32, 0))
+
+
+
+def byte_pointer(builder, data, offset):
+    """``data + offset`` (in elements of ``data``) as an ``i8*``."""
+    return builder.bitcast(cgutils.gep(builder, data, offset), ir.IntType(8).as_pointer())
+
+
+def prefetch(builder, pointer, byte_offset):
+    """Ask the cache for the line at ``pointer + byte_offset`` (an ``i8*``): a hint that never faults."""
+    address = builder.gep(pointer, [I64(byte_offset)])
+    fn = builder.module.declare_intrinsic("llvm.prefetch", [address.type],
+                                          ir.FunctionType(ir.VoidType(), [address.type, I32, I32, I32]))
+    builder.call(fn, [address, I32(0), I32(3), I32(1)])  # read, keep in every level, data cache

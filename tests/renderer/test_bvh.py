@@ -279,7 +279,7 @@ def _lanes(bvh, node):
         lo = box[[lane, 4 + lane, 8 + lane]]
         hi = box[[12 + lane, 16 + lane, 20 + lane]]
         if np.isfinite(lo).all():
-            yield lo, hi, int(bvh.children[node, lane])
+            yield lo, hi, int(bvh.children[node, 24 + lane])
 
 
 def test_sah_build_is_a_proper_four_wide_hierarchy():
