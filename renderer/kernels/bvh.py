@@ -17,8 +17,8 @@ the float64 boxes rounded outward to float32, so they still contain their triang
 ray misses no hit; a traversal widens them to double and tests them in double. Half the
 bytes of float64 boxes, and the references in the same two cache lines: on a million
 triangles, whose nodes do not stay in the cache, the path tracer became 1.1x faster.
-Unused lanes have the box [+inf, +inf], which no ray enters. Triangles are re-stored in BVH order as
-rows ``(v0, e1 = v1 - v0, e2 = v2 - v0)`` of ``tri_vertex`` for the Moller-Trumbore test,
+Unused lanes have the box [+inf, +inf], which no ray enters. Triangles are re-stored in BVH
+order as rows ``(v0, e1 = v1 - v0, e2 = v2 - v0)`` of ``tri_vertex`` for the Moller-Trumbore test,
 and ``tri_index`` maps back to the mesh's triangle index; ``tri_lanes`` holds the same
 numbers transposed (nine rows of one coordinate each, zero-padded by ``MAX_LEAF_SIZE``), so
 that a leaf's triangles are eight consecutive doubles in each row.

@@ -37,6 +37,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from llvmlite import ir
 from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
@@ -168,7 +169,8 @@ def _prefetch_children(typingctx, nodes, tris, ref):
 
     def codegen(context, builder, sig, args):
         node_data = simd.array_data(context, builder, sig.args[0], args[0])
-        tri_data = simd.array_data(context, builder, sig.args[1], args[1])
+        tri_array = context.make_array(sig.args[1])(context, builder, args[1])
+        tri_data, tri_row_bytes = tri_array.data, builder.extract_value(tri_array.strides, 0)
         row = builder.mul(builder.sext(args[2], simd.I64) if args[2].type.width < 64 else args[2], simd.I64(NODE_ROW))
         refs_at = cgutils.gep(builder, node_data, builder.add(row, simd.I64(NODE_REFS)))
         refs = builder.bitcast(refs_at, simd.I32.as_pointer())
@@ -176,7 +178,8 @@ def _prefetch_children(typingctx, nodes, tris, ref):
             child = builder.sext(builder.load(cgutils.gep(builder, refs, lane)), simd.I64)
             node_row = simd.byte_pointer(builder, node_data, builder.mul(child, simd.I64(NODE_ROW)))
             first = builder.ashr(builder.not_(child), simd.I64(COUNT_BITS))
-            triangle = simd.byte_pointer(builder, tri_data, builder.mul(first, simd.I64(9)))
+            triangle = builder.gep(builder.bitcast(tri_data, ir.IntType(8).as_pointer()),
+                                   [builder.mul(first, tri_row_bytes)])
             target = builder.select(builder.icmp_signed(">=", child, simd.I64(0)), node_row, triangle)
             simd.prefetch(builder, target, 0)
             simd.prefetch(builder, target, 64)

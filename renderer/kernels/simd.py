@@ -98,7 +98,6 @@ def horizontal_min(builder, vector):
     return builder.extract_element(vector, ir.Constant(I32, 0))
 
 
-
 def byte_pointer(builder, data, offset):
     """``data + offset`` (in elements of ``data``) as an ``i8*``."""
     return builder.bitcast(cgutils.gep(builder, data, offset), ir.IntType(8).as_pointer())

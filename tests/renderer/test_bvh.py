@@ -317,3 +317,21 @@ def test_bad_meshes_are_rejected_with_a_message():
         B.build_bvh(np.zeros((3, 3)), np.zeros((0, 3), dtype=np.int32))
     with pytest.raises(ValueError, match="out of range"):
         B.build_bvh(np.zeros((3, 3)), np.array([[0, 1, 3]], dtype=np.int32))
+
+
+def test_a_mesh_beyond_the_int32_leaf_references_is_rejected(monkeypatch):
+    monkeypatch.setattr(B, "_MAX_TRIANGLES", 2)  # the real bound, 2**27 triangles, is too big to build here
+    with pytest.raises(ValueError, match="at most 1 triangles fit .* got 2"):
+        B.build_bvh(np.eye(3), np.array([[0, 1, 2], [2, 1, 0]], dtype=np.int32))
+
+
+def test_node_rows_are_cache_line_aligned_with_the_references_inside():
+    rng = np.random.default_rng(8)
+    positions, triangles = soup(rng, 300)
+    bvh = B.build_bvh(positions, triangles)
+    assert bvh.nodes.dtype == np.float32 and bvh.nodes.shape[1] == B.NODE_ROW
+    assert bvh.nodes.ctypes.data % 64 == 0 and bvh.nodes.strides[0] == 128
+    assert np.shares_memory(bvh.nodes, bvh.children)  # the references are read from the same rows
+    refs = bvh.children[:, B.NODE_REFS:B.NODE_REFS + 4]
+    leaves = refs[refs < 0]
+    assert (refs[refs >= 0] < len(bvh.nodes)).all() and ((~leaves) & 15).max() <= B.MAX_LEAF_SIZE
