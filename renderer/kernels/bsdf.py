@@ -43,6 +43,22 @@ from .materials import alpha_of, child_of, kind_of, reflectance_of, twosided_of,
 _BLACK = (0.0, 0.0, 0.0)
 _INV_PI = 1.0 / math.pi
 
+# Taylor coefficients of sin and cos: (-1)^k / (2k+1)! and (-1)^k / (2k)!
+_S3 = -0.16666666666666666
+_S5 = 0.008333333333333333
+_S7 = -0.0001984126984126984
+_S9 = 2.7557319223985893e-06
+_S11 = -2.505210838544172e-08
+_S13 = 1.6059043836821613e-10
+_S15 = -7.647163731819816e-13
+_C2 = -0.5
+_C4 = 0.041666666666666664
+_C6 = -0.001388888888888889
+_C8 = 2.48015873015873e-05
+_C10 = -2.755731922398589e-07
+_C12 = 2.08767569878681e-09
+_C14 = -1.1470745597729725e-11
+_C16 = 4.779477332387385e-14
 
 @jit_inline
 def _front(mats, m, wi, wo):
@@ -212,11 +228,26 @@ def cosine_hemisphere(u1, u2):
     if a == 0.0 and b == 0.0:
         return (0.0, 0.0, 1.0)
     if abs(a) > abs(b):
-        r, phi = a, 0.25 * math.pi * (b / a)
-    else:
-        r, phi = b, 0.5 * math.pi - 0.25 * math.pi * (a / b)
-    x, y = r * math.cos(phi), r * math.sin(phi)
+        c, s = quarter_sincos(0.25 * math.pi * (b / a))
+        x, y = a * c, a * s
+    else:  # the angle is pi/2 - theta: cos and sin trade places
+        c, s = quarter_sincos(0.25 * math.pi * (a / b))
+        x, y = b * s, b * c
     return (x, y, math.sqrt(max(0.0, 1.0 - x * x - y * y)))
+
+
+@jit_inline
+def quarter_sincos(theta):
+    """``(cos theta, sin theta)`` for ``|theta| <= pi/4``, as polynomials (within 2 ulp of libm's).
+
+    Taylor series to the 16th power, whose remainder is below 5e-17 on this interval (half a
+    unit in the last place of sin(pi/4) is 5.6e-17): inline arithmetic instead of a call to
+    libm's ``sincos``, which took 3% of a path-traced sample.
+    """
+    z = theta * theta
+    sin = theta * (1.0 + z * (_S3 + z * (_S5 + z * (_S7 + z * (_S9 + z * (_S11 + z * (_S13 + z * _S15)))))))
+    cos = 1.0 + z * (_C2 + z * (_C4 + z * (_C6 + z * (_C8 + z * (_C10 + z * (_C12 + z * (_C14 + z * _C16)))))))
+    return cos, sin
 
 
 # --- the dispatch ---------------------------------------------------------------------

@@ -291,3 +291,10 @@ def _visible_normal_mass(alpha, wi, n_theta, n_phi):
             if dot_ih > 0.0:
                 total += bsdf.ggx_g1(alpha, wi, h) * dot_ih * bsdf.ggx_d(alpha, h) / wi[2]
     return total * (2.0 * math.pi) / (n_theta * n_phi)
+
+
+def test_quarter_sincos_is_libm_within_two_ulp():
+    for theta in np.linspace(-math.pi / 4, math.pi / 4, 20_001):
+        c, s = bsdf.quarter_sincos(theta)
+        assert abs(c - math.cos(theta)) <= 2 * math.ulp(math.cos(theta))
+        assert abs(s - math.sin(theta)) <= 2 * math.ulp(math.sin(theta)) + 1e-300
