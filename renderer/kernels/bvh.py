@@ -86,28 +86,19 @@ def build_bvh(positions: np.ndarray, triangles: np.ndarray) -> BVH:
     if len(triangles) >= _MAX_TRIANGLES:
         raise ValueError(f"triangles: at most {_MAX_TRIANGLES - 1} triangles fit the BVH's int32 leaf references, "
                          f"got {len(triangles)}")
-    node_min, node_max, node_child, node_count, tri_vertex, order = _build(positions, triangles)
-    boxes, refs = _collapse(node_min, node_max, node_child, node_count)
-    nodes = _node_rows(boxes, refs)
-    tri_lanes = np.zeros((9, len(tri_vertex) + MAX_LEAF_SIZE))
-    tri_lanes[:, : len(tri_vertex)] = tri_vertex.T
+    node_min, node_max, node_child, node_count, tri_vertex, tri_lanes, order = _build(positions, triangles)
+    nodes = _aligned_rows(_collapse(node_min, node_max, node_child, node_count))
     return BVH(nodes, nodes.view(np.int32), tri_vertex, order, tri_lanes)
 
 
-def _node_rows(boxes, refs):
-    """``nodes`` of the BVH: each box rounded outward to float32, the references as int32 bits."""
-    n = len(boxes)
-    buffer = np.zeros(n * NODE_ROW + 16, dtype=np.float32)
-    start = (-buffer.ctypes.data % 64) // 4  # rows on cache-line boundaries
-    rows = buffer[start:start + n * NODE_ROW].reshape(n, NODE_ROW)
-    lower, upper = boxes[:, :12].astype(np.float32), boxes[:, 12:].astype(np.float32)
-    down = lower > boxes[:, :12]
-    lower[down] = np.nextafter(lower[down], np.float32(-np.inf))
-    up = upper < boxes[:, 12:]
-    upper[up] = np.nextafter(upper[up], np.float32(np.inf))
-    rows[:, :12], rows[:, 12:24] = lower, upper
-    rows.view(np.int32)[:, NODE_REFS:NODE_REFS + 4] = refs
-    return rows
+def _aligned_rows(rows):
+    """A copy of ``rows`` whose rows start on cache-line (64-byte) boundaries."""
+    n, width = rows.shape
+    buffer = np.empty(n * width + 16, dtype=rows.dtype)
+    start = (-buffer.ctypes.data % 64) // rows.itemsize
+    aligned = buffer[start:start + n * width].reshape(n, width)
+    aligned[:] = rows
+    return aligned
 
 
 @jit
@@ -234,27 +225,31 @@ def _build(positions, triangles):
         top += 1
         work_node[top], work_start[top], work_end[top] = left, start, mid
     tri_vertex = np.empty((n_tris, 9))
+    tri_lanes = np.zeros((9, n_tris + MAX_LEAF_SIZE))
     for j in range(n_tris):
         i = order[j]
         for k in range(3):
             tri_vertex[j, k] = v0[i, k]
             tri_vertex[j, 3 + k] = e1[i, k]
             tri_vertex[j, 6 + k] = e2[i, k]
+        for k in range(9):
+            tri_lanes[k, j] = tri_vertex[j, k]
     return (node_min[:n_nodes].copy(), node_max[:n_nodes].copy(), node_child[:n_nodes].copy(),
-            node_count[:n_nodes].copy(), tri_vertex, order)
+            node_count[:n_nodes].copy(), tri_vertex, tri_lanes, order)
 
 
 @jit
 def _collapse(node_min, node_max, node_child, node_count):
-    """The four-wide BVH of a binary one: each wide node takes up to four binary subtrees.
+    """The node rows of the four-wide BVH of a binary one: each wide node takes up to four binary subtrees.
 
     Starting from a binary node's two children, the interior child of largest surface
     area is replaced by its own two children until there are four or only leaves. Unused
-    lanes get the empty box [+inf, +inf], which every ray misses.
+    lanes get the empty box [+inf, +inf], which every ray misses. Boxes are rounded outward
+    to float32 (:func:`_float32_below`, :func:`_float32_above`).
     """
     n_binary = node_count.shape[0]
-    nodes = np.empty((n_binary, 24))
-    children = np.empty((n_binary, 4), dtype=np.int64)
+    nodes = np.zeros((n_binary, NODE_ROW), dtype=np.float32)
+    children = nodes.view(np.int32)
     work_binary = np.empty(n_binary, dtype=np.int64)
     work_wide = np.empty(n_binary, dtype=np.int64)
     lanes = np.empty(4, dtype=np.int64)
@@ -285,20 +280,34 @@ def _collapse(node_min, node_max, node_child, node_count):
             if lane >= n_lanes:
                 for k in range(6):
                     nodes[wide, 4 * k + lane] = np.inf
-                children[wide, lane] = ~0
+                children[wide, NODE_REFS + lane] = ~0
                 continue
             c = lanes[lane]
             for k in range(3):
-                nodes[wide, 4 * k + lane] = node_min[c, k]
-                nodes[wide, 12 + 4 * k + lane] = node_max[c, k]
+                nodes[wide, 4 * k + lane] = _float32_below(node_min[c, k])
+                nodes[wide, 12 + 4 * k + lane] = _float32_above(node_max[c, k])
             if node_count[c] > 0:
-                children[wide, lane] = ~((np.int64(node_child[c]) << COUNT_BITS) | node_count[c])
+                children[wide, NODE_REFS + lane] = ~((node_child[c] << COUNT_BITS) | node_count[c])
             else:
-                children[wide, lane] = n_wide
+                children[wide, NODE_REFS + lane] = n_wide
                 top += 1
                 work_binary[top], work_wide[top] = c, n_wide
                 n_wide += 1
-    return nodes[:n_wide].copy(), children[:n_wide].copy()
+    return nodes[:n_wide]
+
+
+@jit_noalloc
+def _float32_below(x):
+    """The largest float32 at or below ``x``."""
+    f = np.float32(x)
+    return np.nextafter(f, np.float32(-np.inf)) if np.float64(f) > x else f
+
+
+@jit_noalloc
+def _float32_above(x):
+    """The smallest float32 at or above ``x``."""
+    f = np.float32(x)
+    return np.nextafter(f, np.float32(np.inf)) if np.float64(f) < x else f
 
 
 @jit_noalloc
