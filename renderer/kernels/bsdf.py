@@ -43,22 +43,11 @@ from .materials import alpha_of, child_of, kind_of, reflectance_of, twosided_of,
 _BLACK = (0.0, 0.0, 0.0)
 _INV_PI = 1.0 / math.pi
 
-# Taylor coefficients of sin and cos: (-1)^k / (2k+1)! and (-1)^k / (2k)!
-_S3 = -0.16666666666666666
-_S5 = 0.008333333333333333
-_S7 = -0.0001984126984126984
-_S9 = 2.7557319223985893e-06
-_S11 = -2.505210838544172e-08
-_S13 = 1.6059043836821613e-10
-_S15 = -7.647163731819816e-13
-_C2 = -0.5
-_C4 = 0.041666666666666664
-_C6 = -0.001388888888888889
-_C8 = 2.48015873015873e-05
-_C10 = -2.755731922398589e-07
-_C12 = 2.08767569878681e-09
-_C14 = -1.1470745597729725e-11
-_C16 = 4.779477332387385e-14
+# Taylor coefficients for quarter_sincos, highest power first (Horner's order):
+# (-1)^k / (2k+1)! for sin, powers 15 .. 3, and (-1)^k / (2k)! for cos, powers 16 .. 2
+_SIN_TAYLOR = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(7, 0, -1))
+_COS_TAYLOR = tuple((-1) ** k / math.factorial(2 * k) for k in range(8, 0, -1))
+
 
 @jit_inline
 def _front(mats, m, wi, wo):
@@ -245,9 +234,12 @@ def quarter_sincos(theta):
     libm's ``sincos``, which took 3% of a path-traced sample.
     """
     z = theta * theta
-    sin = theta * (1.0 + z * (_S3 + z * (_S5 + z * (_S7 + z * (_S9 + z * (_S11 + z * (_S13 + z * _S15)))))))
-    cos = 1.0 + z * (_C2 + z * (_C4 + z * (_C6 + z * (_C8 + z * (_C10 + z * (_C12 + z * (_C14 + z * _C16)))))))
-    return cos, sin
+    sin_tail, cos_tail = 0.0, 0.0
+    for c in _SIN_TAYLOR:
+        sin_tail = c + z * sin_tail
+    for c in _COS_TAYLOR:
+        cos_tail = c + z * cos_tail
+    return 1.0 + z * cos_tail, theta * (1.0 + z * sin_tail)
 
 
 # --- the dispatch ---------------------------------------------------------------------
