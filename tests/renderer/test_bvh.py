@@ -279,7 +279,7 @@ def _lanes(bvh, node):
         lo = box[[lane, 4 + lane, 8 + lane]]
         hi = box[[12 + lane, 16 + lane, 20 + lane]]
         if np.isfinite(lo).all():
-            yield lo, hi, int(bvh.children[node, 24 + lane])
+            yield lo, hi, int(bvh.children[node, B.NODE_REFS + lane])
 
 
 def test_sah_build_is_a_proper_four_wide_hierarchy():
@@ -334,4 +334,4 @@ def test_node_rows_are_cache_line_aligned_with_the_references_inside():
     assert np.shares_memory(bvh.nodes, bvh.children)  # the references are read from the same rows
     refs = bvh.children[:, B.NODE_REFS:B.NODE_REFS + 4]
     leaves = refs[refs < 0]
-    assert (refs[refs >= 0] < len(bvh.nodes)).all() and ((~leaves) & 15).max() <= B.MAX_LEAF_SIZE
+    assert (refs[refs >= 0] < len(bvh.nodes)).all() and ((~leaves) & ((1 << B.COUNT_BITS) - 1)).max() <= B.MAX_LEAF_SIZE
