@@ -22,7 +22,8 @@ cosine-weighted direction from the sample's random numbers and the spawned ray's
 The two must give the same bits (IEEE operations in the same order: vector lanes round
 as the scalar code does). Hits are random points on random triangles of cornell-caustic
 (6412 triangles), ``--batch`` hits at a time (a wavefront's batch per thread, in the
-cache), timed ``--repeats`` times interleaved, best of each in CPU seconds. Last line:
+cache), ``--rounds`` batches in one kernel call per timing,
+timed ``--repeats`` times interleaved, best of each in CPU seconds. Last line:
 ``wavefront_shading_speedup=<per-hit seconds / the faster batch's seconds>``.
 
     python examples/bench_wavefront_shading.py [--batch 256] [--rounds 4000] [--repeats 5]
@@ -44,7 +45,7 @@ from renderer.kernels.rng import uniform
 from renderer.kernels import vec
 from renderer.scene.builtin import load_builtin
 
-_U1, _U2 = 5, 6  # random dimensions of the direction (those of a path's first vertex)
+_U1, _U2 = 6, 7  # random dimensions of the direction at a path's first vertex (path.DIMS_PER_VERTEX)
 
 
 @jit_noalloc
@@ -133,6 +134,24 @@ def shade_batch_two_loops(corners, b, d, keys, out):
             out[3 + c, i] = wo[c]
 
 
+@jit_noalloc
+def repeat_per_hit(rounds, positions, normals, triangles, tri, b, d, keys, out):
+    """:func:`shade_per_hit` ``rounds`` times (timed inside one kernel: no call overhead per round)."""
+    for _ in range(rounds):
+        shade_per_hit(positions, normals, triangles, tri, b, d, keys, out)
+
+
+@jit_noalloc
+def repeat_batch(rounds, two_loops, positions, normals, triangles, tri, b, d, keys, corners, out):
+    """The gather and one of the batch shadings, ``rounds`` times."""
+    for _ in range(rounds):
+        gather_vertices(positions, normals, triangles, tri, corners)
+        if two_loops:
+            shade_batch_two_loops(corners, b, d, keys, out)
+        else:
+            shade_batch_one_loop(corners, b, d, keys, out)
+
+
 def random_hits(mesh, n: int, seed: int = 1) -> tuple[np.ndarray, ...]:
     """``n`` random points on random triangles, random incident directions and sample keys."""
     rng = np.random.default_rng(seed)
@@ -149,7 +168,7 @@ def random_hits(mesh, n: int, seed: int = 1) -> tuple[np.ndarray, ...]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, default=256, help="hits shaded per call (default 256)")
-    parser.add_argument("--rounds", type=int, default=4000, help="calls per timing (default 4000)")
+    parser.add_argument("--rounds", type=int, default=4000, help="batches per timing (default 4000)")
     parser.add_argument("--repeats", type=int, default=5, help="timings of each side (default 5)")
     args = parser.parse_args()
     if args.batch < 1 or args.rounds < 1 or args.repeats < 1:
@@ -160,19 +179,18 @@ def main() -> None:
     corners = np.empty((18, args.batch))
     outputs = {name: np.empty((7, args.batch)) for name in ("per hit", "one loop", "two loops")}
 
-    def per_hit():
-        shade_per_hit(mesh.positions, mesh.normals, mesh.triangles, tri, b, d, keys, outputs["per hit"])
+    def per_hit(rounds):
+        repeat_per_hit(rounds, mesh.positions, mesh.normals, mesh.triangles, tri, b, d, keys, outputs["per hit"])
 
-    def batch(shade, out):
-        def run():
-            gather_vertices(mesh.positions, mesh.normals, mesh.triangles, tri, corners)
-            shade(corners, b, d, keys, out)
+    def batch(two_loops, out):
+        def run(rounds):
+            repeat_batch(rounds, two_loops, mesh.positions, mesh.normals, mesh.triangles, tri, b, d, keys, corners, out)
         return run
 
-    sides = {"per hit": per_hit, "one loop": batch(shade_batch_one_loop, outputs["one loop"]),
-             "two loops": batch(shade_batch_two_loops, outputs["two loops"])}
+    sides = {"per hit": per_hit, "one loop": batch(False, outputs["one loop"]),
+             "two loops": batch(True, outputs["two loops"])}
     for side in sides.values():
-        side()
+        side(1)
     for name in ("one loop", "two loops"):
         if not np.array_equal(outputs[name], outputs["per hit"]):
             raise SystemExit(f"bench_wavefront_shading: the batch ({name}) differs from the per-hit results")
@@ -181,8 +199,7 @@ def main() -> None:
     for _ in range(args.repeats):
         for name, side in sides.items():
             start = time.process_time()
-            for _ in range(args.rounds):
-                side()
+            side(args.rounds)
             best[name] = min(best[name], (time.process_time() - start) / (args.rounds * args.batch))
     print(f"ns per hit, batches of {args.batch} (the same bits on every side): "
           + ", ".join(f"{name} {seconds * 1e9:.1f}" for name, seconds in best.items()))
