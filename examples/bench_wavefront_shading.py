@@ -5,7 +5,7 @@ their state in one array per quantity) would shade faster than the present one, 
 shades its four lanes one after the other in scalar float64 code (see "Speed" in
 docs/renderer-kernels.md). Both sides run the same part of a diffuse vertex with the
 renderer's own kernels: the surface point and normals of the hit
-(``geometry.surface_point``), the shading frame, the incident direction in it, a
+(``geometry.surface_point``, or ``geometry.corner_blend`` on gathered corners), the shading frame, the incident direction in it, a
 cosine-weighted direction from the sample's random numbers and the spawned ray's origin.
 
 * per hit: one loop that does everything for a hit before the next, as ``path.trace_paths``
@@ -39,10 +39,9 @@ import numpy as np
 from renderer.kernels.bsdf import cosine_hemisphere
 from renderer.kernels.data import prepare_scene
 from renderer.kernels.frame import frame_from_normal, to_local, to_world
-from renderer.kernels.geometry import offset_origin, surface_point
+from renderer.kernels.geometry import corner_blend, offset_origin, surface_point
 from renderer.kernels.jit import jit_inline, jit_noalloc
 from renderer.kernels.rng import uniform
-from renderer.kernels import vec
 from renderer.scene.builtin import load_builtin
 
 _U1, _U2 = 6, 7  # random dimensions of the direction at a path's first vertex (path.DIMS_PER_VERTEX)
@@ -81,24 +80,13 @@ def gather_vertices(positions, normals, triangles, tri, corners):
 
 @jit_inline
 def _batch_vertex(corners, b, d, keys, i):
-    """Hit ``i`` of the gathered batch: ``(p, n_g, wi, wo)`` as :func:`shade_per_hit` finds them.
-
-    The surface point is ``geometry.surface_point``'s arithmetic on the gathered corners,
-    operation for operation.
-    """
-    p0 = (corners[0, i], corners[1, i], corners[2, i])
-    p1 = (corners[3, i], corners[4, i], corners[5, i])
-    p2 = (corners[6, i], corners[7, i], corners[8, i])
-    b1, b2 = b[0, i], b[1, i]
-    b0 = 1.0 - b1 - b2
-    p = (b0 * p0[0] + b1 * p1[0] + b2 * p2[0], b0 * p0[1] + b1 * p1[1] + b2 * p2[1],
-         b0 * p0[2] + b1 * p1[2] + b2 * p2[2])
-    n_g = vec.normalize(vec.cross(vec.sub(p1, p0), vec.sub(p2, p0)))
-    n_s = vec.normalize((b0 * corners[9, i] + b1 * corners[12, i] + b2 * corners[15, i],
-                         b0 * corners[10, i] + b1 * corners[13, i] + b2 * corners[16, i],
-                         b0 * corners[11, i] + b1 * corners[14, i] + b2 * corners[17, i]))
-    if vec.is_black(n_s):
-        n_s = n_g
+    """Hit ``i`` of the gathered batch: ``(p, n_g, wi, wo)`` as :func:`shade_per_hit` finds them."""
+    p, n_g, n_s = corner_blend((corners[0, i], corners[1, i], corners[2, i]),
+                               (corners[3, i], corners[4, i], corners[5, i]),
+                               (corners[6, i], corners[7, i], corners[8, i]),
+                               (corners[9, i], corners[10, i], corners[11, i]),
+                               (corners[12, i], corners[13, i], corners[14, i]),
+                               (corners[15, i], corners[16, i], corners[17, i]), b[0, i], b[1, i])
     frame = frame_from_normal(n_s)
     wi = to_local(frame, (-d[0, i], -d[1, i], -d[2, i]))
     wo = to_world(frame, cosine_hemisphere(uniform(keys[i], _U1), uniform(keys[i], _U2)))

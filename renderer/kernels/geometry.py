@@ -37,7 +37,14 @@ def surface_point(positions, normals, triangles, tri, b1, b2):
     degenerates (opposite vertex normals) the geometric normal stands in.
     """
     i0, i1, i2 = triangles[tri, 0], triangles[tri, 1], triangles[tri, 2]
-    p0, p1, p2 = vec.row(positions, i0), vec.row(positions, i1), vec.row(positions, i2)
+    return corner_blend(vec.row(positions, i0), vec.row(positions, i1), vec.row(positions, i2),
+                        vec.row(normals, i0), vec.row(normals, i1), vec.row(normals, i2), b1, b2)
+
+
+@jit_inline
+def corner_blend(p0, p1, p2, m0, m1, m2, b1, b2):
+    """:func:`surface_point` from the corners' positions ``p0..p2`` and normals ``m0..m2``
+    (for callers that have gathered them already, e.g. a batch of hits)."""
     b0 = 1.0 - b1 - b2
     p = (
         b0 * p0[0] + b1 * p1[0] + b2 * p2[0],
@@ -45,7 +52,6 @@ def surface_point(positions, normals, triangles, tri, b1, b2):
         b0 * p0[2] + b1 * p1[2] + b2 * p2[2],
     )
     n_g = vec.normalize(vec.cross(vec.sub(p1, p0), vec.sub(p2, p0)))
-    m0, m1, m2 = vec.row(normals, i0), vec.row(normals, i1), vec.row(normals, i2)
     n_s = vec.normalize(
         (
             b0 * m0[0] + b1 * m1[0] + b2 * m2[0],
