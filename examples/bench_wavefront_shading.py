@@ -26,7 +26,7 @@ cache), ``--rounds`` batches in one kernel call per timing,
 timed ``--repeats`` times interleaved, best of each in CPU seconds. Last line:
 ``wavefront_shading_speedup=<per-hit seconds / the faster batch's seconds>``.
 
-    python examples/bench_wavefront_shading.py [--batch 256] [--rounds 4000] [--repeats 5]
+    python examples/bench_wavefront_shading.py [--batch 256] [--rounds 4000] [--repeats 5] [--seed 1]
 """
 
 from __future__ import annotations
@@ -47,6 +47,25 @@ from renderer.scene.builtin import load_builtin
 _U1, _U2 = 6, 7  # random dimensions of the direction at a path's first vertex (path.DIMS_PER_VERTEX)
 
 
+@jit_inline
+def _diffuse_bounce(n_s, d, keys, i):
+    """Hit ``i``'s incident direction in the shading frame of ``n_s`` and its cosine-weighted new direction."""
+    frame = frame_from_normal(n_s)
+    wi = to_local(frame, (-d[0, i], -d[1, i], -d[2, i]))
+    wo = to_world(frame, cosine_hemisphere(uniform(keys[i], _U1), uniform(keys[i], _U2)))
+    return wi, wo
+
+
+@jit_inline
+def _write_ray(out, i, p, n_g, wi, wo):
+    """Column ``i`` of ``out``: the new ray's origin and direction, and the incident cosine."""
+    o = offset_origin(p, n_g, wo)
+    for c in range(3):
+        out[c, i] = o[c]
+        out[3 + c, i] = wo[c]
+    out[6, i] = wi[2]
+
+
 @jit_noalloc
 def shade_per_hit(positions, normals, triangles, tri, b, d, keys, out):
     """Each hit's surface point, frame and new ray, one hit after the other.
@@ -56,14 +75,8 @@ def shade_per_hit(positions, normals, triangles, tri, b, d, keys, out):
     """
     for i in range(tri.shape[0]):
         p, n_g, n_s = surface_point(positions, normals, triangles, tri[i], b[0, i], b[1, i])
-        frame = frame_from_normal(n_s)
-        wi = to_local(frame, (-d[0, i], -d[1, i], -d[2, i]))
-        wo = to_world(frame, cosine_hemisphere(uniform(keys[i], _U1), uniform(keys[i], _U2)))
-        o = offset_origin(p, n_g, wo)
-        for c in range(3):
-            out[c, i] = o[c]
-            out[3 + c, i] = wo[c]
-        out[6, i] = wi[2]
+        wi, wo = _diffuse_bounce(n_s, d, keys, i)
+        _write_ray(out, i, p, n_g, wi, wo)
 
 
 @jit_noalloc
@@ -87,9 +100,7 @@ def _batch_vertex(corners, b, d, keys, i):
                                (corners[9, i], corners[10, i], corners[11, i]),
                                (corners[12, i], corners[13, i], corners[14, i]),
                                (corners[15, i], corners[16, i], corners[17, i]), b[0, i], b[1, i])
-    frame = frame_from_normal(n_s)
-    wi = to_local(frame, (-d[0, i], -d[1, i], -d[2, i]))
-    wo = to_world(frame, cosine_hemisphere(uniform(keys[i], _U1), uniform(keys[i], _U2)))
+    wi, wo = _diffuse_bounce(n_s, d, keys, i)
     return p, n_g, wi, wo
 
 
@@ -99,11 +110,7 @@ def shade_batch_one_loop(corners, b, d, keys, out):
     (it would need more run-time checks that the rows do not overlap the inputs than it allows)."""
     for i in range(keys.shape[0]):
         p, n_g, wi, wo = _batch_vertex(corners, b, d, keys, i)
-        o = offset_origin(p, n_g, wo)
-        for c in range(3):
-            out[c, i] = o[c]
-            out[3 + c, i] = wo[c]
-        out[6, i] = wi[2]
+        _write_ray(out, i, p, n_g, wi, wo)
 
 
 @jit_noalloc
@@ -158,12 +165,13 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=256, help="hits shaded per call (default 256)")
     parser.add_argument("--rounds", type=int, default=4000, help="batches per timing (default 4000)")
     parser.add_argument("--repeats", type=int, default=5, help="timings of each side (default 5)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the random hits (default 1)")
     args = parser.parse_args()
     if args.batch < 1 or args.rounds < 1 or args.repeats < 1:
         parser.error("--batch, --rounds and --repeats must be positive")
 
     mesh = prepare_scene(load_builtin("cornell-caustic"))[0].mesh
-    tri, b, d, keys = random_hits(mesh, args.batch)
+    tri, b, d, keys = random_hits(mesh, args.batch, args.seed)
     corners = np.empty((18, args.batch))
     outputs = {name: np.empty((7, args.batch)) for name in ("per hit", "one loop", "two loops")}
 
