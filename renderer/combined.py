@@ -990,15 +990,13 @@ class CombinedRenderer:
     def _bundle_seed_weights(self, w_eye, incoming_rw, incoming_rb) -> np.ndarray:
         """Seed weight of ray bundles per eye sample with ``N_1 = n_p`` of its pixel (eq. (C.5)).
 
-        The counts enter the core's heuristic through the sums: ``v_k = N_k / S_k`` is
-        ``1 / (S_k / N_k)``, so each ``I_k`` is divided by its count and the core gets unit counts.
-        A pixel without planned BDPT samples gives the ray bundles the whole weight.
+        ``N_2`` is the planned iterations' rate, as BDPT's side has it (0 gives the ray bundles
+        weight 0). A pixel without planned BDPT samples gives the ray bundles the whole weight.
         """
-        n_bdpt = np.repeat(self.planned.bdpt_rate.ravel(), self.bundles.eye_spp)[:, None]
-        n_bundles = max(self.planned.iterations_rate, np.finfo(float).tiny)
-        scaled_rw = incoming_rw / np.where(n_bdpt > 0, n_bdpt, 1.0)
-        weights = seed_weights((1.0, 1.0), w_eye, scaled_rw, incoming_rb / n_bundles)[1]
-        return np.where(n_bdpt[:, 0] > 0, weights, 1.0)
+        n_bdpt = np.repeat(self.planned.bdpt_rate.ravel(), self.bundles.eye_spp)
+        counts = np.stack([n_bdpt, np.full_like(n_bdpt, self.planned.iterations_rate)], axis=1)
+        counts[n_bdpt == 0] = (0.0, 1.0)
+        return seed_weights(counts, w_eye, incoming_rw, incoming_rb)[1]
 
     # -- 4. the weighted sum --------------------------------------------------------------
 

@@ -90,18 +90,24 @@ def _mean_rgb(values: np.ndarray) -> np.ndarray:
 def seed_weights(counts, w_eye: np.ndarray, incoming_rw: np.ndarray, incoming_rb: np.ndarray) -> np.ndarray:
     """The seed's path-level weights ``w[k, S]`` of BDPT (k = 0) and ray bundles (k = 1).
 
-    ``counts = (N_1, N_2)``: BDPT samples per pixel and ray-bundle iterations. ``w_eye``,
-    ``incoming_rw`` (``I_1``) and ``incoming_rb`` (``I_2``) are ``[S, 3]`` per eye sample.
-    A sample that receives no light carries nothing; the core then falls back to its
-    balance weights of equal densities (the counts' shares).
+    ``counts = (N_1, N_2)``: BDPT samples per pixel and ray-bundle iterations, for all eye
+    samples or ``[S, 2]`` for each (a count may be 0: that technique then gets weight 0).
+    ``w_eye``, ``incoming_rw`` (``I_1``) and ``incoming_rb`` (``I_2``) are ``[S, 3]`` per eye
+    sample. A sample that receives no light carries nothing; it gets the balance weights of
+    equal densities, the shares of its counts.
     """
     w = _mean_rgb(w_eye)
+    n = np.broadcast_to(np.asarray(counts, dtype=np.float64), (len(w), 2)).T
+    if not np.all(np.isfinite(n)) or np.any(n < 0.0) or not n.sum() > 0.0:
+        raise ValueError(f"counts: expected finite, non-negative (N_1, N_2), not all zero, got {counts}")
     sums = np.stack([w * _mean_rgb(incoming_rw), 2.0 * math.pi * w * w * _mean_rgb(incoming_rb)])
     carries = np.all(sums > 0.0, axis=0) & np.all(np.isfinite(sums), axis=0)
-    density = np.where(carries, 1.0 / np.where(carries, sums, 1.0), 1.0)
-    terms = carries.astype(np.float64)[:, None]
+    # with unit counts and one term of value 1, technique k's weight is its density's share:
+    # N_k / S_k where the sample carries (the seed's v_k), N_k where it falls back
+    density = np.where(carries, n / np.where(carries, sums, 1.0), n)
+    terms = np.ones((len(w), 1))
     length = np.ones(len(w), dtype=np.int64)
-    return seed_path_weights(density[:, :, None], terms, np.asarray(counts, dtype=np.float64), length)
+    return seed_path_weights(density[:, :, None], terms, np.ones(2), length)
 
 
 class RayBundleAdapter:

@@ -314,6 +314,19 @@ def test_weighted_parts_add_up_and_weights_are_shares(mixed):
         assert np.all(np.isfinite(result.variance)) and np.all(result.variance >= 0)
 
 
+def test_a_plan_without_ray_bundle_iterations_gives_them_seed_weight_zero(mixed):
+    # the ray bundles still run their one iteration; with N_2 = 0 both sides' seed weights
+    # give BDPT everything (this once overflowed into the fallback of equal shares)
+    engine = CombinedRenderer(mixed, weights="seed", **SMALL)
+    engine.plan().iterations_rate = 0.0
+    with np.errstate(all="raise"):
+        engine.run_rounds(1)
+    images = engine.images()
+    assert engine.bundle_iterations >= 1
+    np.testing.assert_array_equal(images["weight_raybundle"], 0.0)
+    np.testing.assert_allclose(images["weight_bdpt"], 1.0)
+
+
 def test_seed_weights_with_no_ray_bundles_give_bdpt_everything(mixed):
     images = BDPTImages(mixed, seed_weighted=True)
     images.add(1, np.full(36, 2, dtype=np.int64), seed_counts=np.full(36, 2.0), bundle_count=0.0)

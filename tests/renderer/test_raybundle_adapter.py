@@ -117,3 +117,19 @@ def test_bad_counts_are_refused():
         RayBundleAdapter(kernel_scene, counts=(0.0, 0.0), patches=300, lines=8)
     with pytest.raises(ValueError, match="depth"):
         RayBundleDirections(0)
+
+
+def test_seed_weights_take_counts_per_sample_and_a_zero_count():
+    rng = np.random.default_rng(3)
+    n = 40
+    w_eye, i1, i2 = rng.random((n, 3)) + 0.1, rng.random((n, 3)) * 3.0 + 0.1, rng.random((n, 3)) * 40.0 + 0.1
+    counts = np.stack([rng.integers(1, 9, n).astype(float), np.full(n, 200.0)], axis=1)
+    weights = seed_weights(counts, w_eye, i1, i2)
+    for s in range(0, n, 7):  # each sample as if its counts were everyone's
+        np.testing.assert_allclose(weights[:, s], seed_weights(counts[s], w_eye, i1, i2)[:, s], rtol=1e-12)
+    counts[:, 1] = 0.0  # no ray-bundle iterations: BDPT's side then gives itself everything
+    np.testing.assert_array_equal(seed_weights(counts, w_eye, i1, i2)[RAY_BUNDLE], 0.0)
+    zero = np.zeros((n, 3))  # a sample without light falls back to its own counts' shares
+    np.testing.assert_allclose(seed_weights(counts + 1.0, zero, zero, zero)[BDPT], (counts[:, 0] + 1.0) / (counts[:, 0] + 2.0))
+    with pytest.raises(ValueError, match="counts"):
+        seed_weights((0.0, 0.0), w_eye, i1, i2)
